@@ -1,0 +1,43 @@
+# Two entry points for a fresh machine: `make demo` and `make test`.
+# Each bootstraps what it needs: the Debian libraries, a .venv and the package.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+DEB_PACKAGES := graphviz libusb-1.0-0 libgl1 libgomp1
+STAMP := $(VENV)/.installed
+OUT ?= out
+
+.PHONY: demo test lint typecheck bench system-deps venv clean
+
+demo: $(STAMP)
+	$(VENV)/bin/bt-insert run --cell sim --scene nuc-backpanel --peg hdmi --seed 0 --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check bt_insert trees drivers tests benchmarks
+	$(VENV)/bin/ruff format --check bt_insert trees drivers tests benchmarks
+
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy bt_insert trees drivers
+
+bench: $(STAMP)
+	for f in benchmarks/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done
+
+system-deps:
+	@bash scripts/system_deps.sh $(DEB_PACKAGES)
+
+venv: $(STAMP)
+
+# torch is pinned to the CPU build that lies on this machine's disk; the rest comes from PyPI.
+$(STAMP): pyproject.toml | system-deps
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+clean:
+	rm -rf $(VENV) $(OUT) build *.egg-info

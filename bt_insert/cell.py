@@ -1,0 +1,366 @@
+"""Cell protocols: what the executive needs from a robot, a camera, a force-torque
+sensor and a clock, and the ``Cell`` that bundles them.
+
+Drivers (``bt_insert.drivers``) and the simulator (``bt_insert.sim``) implement these
+protocols. Only :func:`build_cell` knows that either exists; it imports them lazily.
+
+Frames and signs (see :mod:`bt_insert.geometry` for units):
+
+* ``Robot.read_pose`` returns ``T_world_tool``: the tool centre point at the peg tip,
+  tool z pointing out of the flange towards the workpiece.
+* ``Wrench.force`` is the force the environment applies on the tool, in the tool frame.
+  Pressing the peg down on a surface therefore reads ``Fz < 0``;
+  :attr:`Wrench.pressing_force` gives it as a positive number.
+* ``RGBDFrame.T_world_camera`` is the pose of the optical frame (x right, y down,
+  z forward) at capture; depth is in millimetres along the optical axis, 0 = no depth.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bt_insert.errors import InputError
+
+if TYPE_CHECKING:
+    from bt_insert.config import Config
+
+AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """Source of time for the whole cell: wall time or lockstep virtual time."""
+
+    @property
+    def is_virtual(self) -> bool:
+        """True when time only advances when the simulation is stepped."""
+        ...
+
+    def now(self) -> float:
+        """Current time in seconds (monotonic)."""
+        ...
+
+
+class WallClock:
+    """Monotonic wall-clock time."""
+
+    @property
+    def is_virtual(self) -> bool:
+        """Always False."""
+        return False
+
+    def now(self) -> float:
+        """Returns ``time.monotonic()``."""
+        return time.monotonic()
+
+
+class VirtualClock:
+    """Lockstep virtual time; advances only when :meth:`advance` is called.
+
+    Args:
+        start: Initial time in seconds.
+    """
+
+    def __init__(self, start: float = 0.0) -> None:
+        self._now = float(start)
+
+    @property
+    def is_virtual(self) -> bool:
+        """Always True."""
+        return True
+
+    def now(self) -> float:
+        """Current virtual time in seconds."""
+        return self._now
+
+    def advance(self, dt: float) -> float:
+        """Moves time forward.
+
+        Args:
+            dt: Step in seconds, non-negative.
+
+        Returns:
+            The new time.
+
+        Raises:
+            ValueError: If ``dt`` is negative or not finite.
+        """
+        if not math.isfinite(dt) or dt < 0.0:
+            raise ValueError(f"VirtualClock.advance: dt must be finite and >= 0, got {dt}")
+        self._now += dt
+        return self._now
+
+
+@dataclass(frozen=True)
+class Wrench:
+    """One force-torque sample.
+
+    Attributes:
+        force: Fx, Fy, Fz in newtons (environment on tool, tool frame).
+        torque: Tx, Ty, Tz in newton metres.
+        timestamp: Clock time of reception in seconds.
+        overload: Names of the axes whose overload bit was set (subset of ``AXES``).
+    """
+
+    force: NDArray[np.float64]
+    torque: NDArray[np.float64]
+    timestamp: float
+    overload: tuple[str, ...] = ()
+
+    @property
+    def pressing_force(self) -> float:
+        """Force pressing the tool onto the workpiece along the tool axis, in N (>= 0 in contact)."""
+        return float(-self.force[2])
+
+    @property
+    def force_norm(self) -> float:
+        """Magnitude of the force vector in N."""
+        return float(np.linalg.norm(self.force))
+
+
+@runtime_checkable
+class ForceTorqueSensor(Protocol):
+    """A wrist force-torque sensor."""
+
+    def latest(self) -> Wrench | None:
+        """Most recent complete sample, or None before the first one."""
+        ...
+
+    def bias(self) -> None:
+        """Tares the sensor: subsequent samples read zero under the current load."""
+        ...
+
+    def clear_bias(self) -> None:
+        """Removes the tare."""
+        ...
+
+    def is_stale(self, now: float | None = None) -> bool:
+        """True when no complete sample arrived within the configured number of periods."""
+        ...
+
+    def close(self) -> None:
+        """Stops streaming and releases the device."""
+        ...
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """An arm that takes one Cartesian setpoint per control cycle."""
+
+    @property
+    def cycle_time(self) -> float:
+        """Control cycle in seconds (MELFA: 0.0035 or 0.0071)."""
+        ...
+
+    def read_pose(self) -> NDArray[np.float64]:
+        """Latest measured ``T_world_tool`` (4x4)."""
+        ...
+
+    def command(self, T_world_tool: NDArray[np.float64]) -> None:
+        """Sends the setpoint of the current cycle.
+
+        Raises:
+            DeviceError: If the robot is faulted or the setpoint is refused.
+        """
+        ...
+
+    def stop(self) -> None:
+        """Stops streaming setpoints; the robot holds its last commanded pose."""
+        ...
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics of a colour-aligned depth camera.
+
+    Attributes:
+        width: Image width in pixels.
+        height: Image height in pixels.
+        fx: Focal length along x in pixels.
+        fy: Focal length along y in pixels.
+        cx: Principal point x in pixels.
+        cy: Principal point y in pixels.
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise InputError(f"camera intrinsics: image size must be positive, got {self.width}x{self.height}")
+        if not (self.fx > 0 and self.fy > 0):
+            raise InputError(f"camera intrinsics: focal lengths must be positive, got fx={self.fx} fy={self.fy}")
+
+    @property
+    def K(self) -> NDArray[np.float64]:
+        """3x3 camera matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @classmethod
+    def d435_1280x720(cls) -> CameraIntrinsics:
+        """Nominal Intel RealSense D435 colour intrinsics at 1280x720."""
+        return cls(width=1280, height=720, fx=920.0, fy=920.0, cx=639.5, cy=359.5)
+
+    def scaled(self, width: int, height: int) -> CameraIntrinsics:
+        """Intrinsics of the same lens at another resolution.
+
+        Args:
+            width: New width in pixels.
+            height: New height in pixels.
+
+        Returns:
+            Scaled intrinsics.
+        """
+        sx, sy = width / self.width, height / self.height
+        return CameraIntrinsics(
+            width=width,
+            height=height,
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=(self.cx + 0.5) * sx - 0.5,
+            cy=(self.cy + 0.5) * sy - 0.5,
+        )
+
+
+@dataclass
+class RGBDFrame:
+    """One colour-aligned RGB-D capture.
+
+    Attributes:
+        rgb: (H, W, 3) uint8 image, RGB order.
+        depth_mm: (H, W) uint16 depth along the optical axis in mm; 0 where missing.
+        intrinsics: Intrinsics of both images.
+        T_world_camera: Pose of the optical frame at capture.
+        timestamp: Clock time of capture in seconds.
+    """
+
+    rgb: NDArray[np.uint8]
+    depth_mm: NDArray[np.uint16]
+    intrinsics: CameraIntrinsics
+    T_world_camera: NDArray[np.float64]
+    timestamp: float = 0.0
+
+    def check(self) -> RGBDFrame:
+        """Validates shapes and types.
+
+        Returns:
+            self, for chaining.
+
+        Raises:
+            InputError: On an empty image, mismatched sizes or wrong dtypes.
+        """
+        if self.intrinsics is None:
+            raise InputError("RGBDFrame: missing intrinsics")
+        if self.depth_mm is None or self.depth_mm.size == 0:
+            raise InputError("RGBDFrame: empty depth image")
+        if self.depth_mm.ndim != 2:
+            raise InputError(f"RGBDFrame: depth must be 2-D, got shape {self.depth_mm.shape}")
+        if self.rgb is None or self.rgb.ndim != 3 or self.rgb.shape[2] != 3:
+            shape = None if self.rgb is None else self.rgb.shape
+            raise InputError(f"RGBDFrame: rgb must be (H, W, 3), got shape {shape}")
+        if self.rgb.shape[:2] != self.depth_mm.shape:
+            raise InputError(
+                f"RGBDFrame: rgb {self.rgb.shape[1]}x{self.rgb.shape[0]} and depth "
+                f"{self.depth_mm.shape[1]}x{self.depth_mm.shape[0]} differ in size"
+            )
+        h, w = self.depth_mm.shape
+        if (w, h) != (self.intrinsics.width, self.intrinsics.height):
+            raise InputError(
+                f"RGBDFrame: images are {w}x{h} but intrinsics say "
+                f"{self.intrinsics.width}x{self.intrinsics.height}"
+            )
+        if not np.any(self.depth_mm):
+            raise InputError("RGBDFrame: depth image has no valid pixel")
+        return self
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """An RGB-D camera whose world pose at capture is known."""
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        """Intrinsics of the aligned colour and depth images."""
+        ...
+
+    def capture(self) -> RGBDFrame:
+        """Captures one aligned RGB-D frame with the camera's world pose at that instant."""
+        ...
+
+
+@dataclass
+class Cell:
+    """The robot cell as the executive sees it.
+
+    Attributes:
+        robot: The arm.
+        camera: The wrist RGB-D camera.
+        ft_sensor: The wrist force-torque sensor.
+        clock: Time source shared by all devices.
+        T_tool_camera: Hand-eye transform (camera optical frame in the tool frame).
+        peg_camera: Optional camera that views the grasped peg (cross-section and angled).
+        advance: In lockstep simulation, moves the world forward by ``dt`` seconds
+            (robot integration, contact, sensor frames, clock). None on a real cell.
+        ground_truth: Simulator-only access to the true scene state, for tests and
+            evaluation. The executive never reads it.
+        closers: Functions called by :meth:`close`, last registered first.
+    """
+
+    robot: Robot
+    camera: Camera
+    ft_sensor: ForceTorqueSensor
+    clock: Clock
+    T_tool_camera: NDArray[np.float64]
+    peg_camera: Camera | None = None
+    advance: Callable[[float], None] | None = None
+    ground_truth: Any = None
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    @property
+    def lockstep(self) -> bool:
+        """True when the cell runs in lockstep virtual time."""
+        return self.advance is not None
+
+    def close(self) -> None:
+        """Stops the robot and releases every device; safe to call twice."""
+        try:
+            self.robot.stop()
+        finally:
+            while self.closers:
+                self.closers.pop()()
+
+
+def build_cell(config: Config) -> Cell:
+    """Builds the cell described by ``config.cell``.
+
+    ``kind: sim`` builds the simulated cell (the real RFT driver over a virtual CAN
+    bus talking to the simulated sensor); ``kind: real`` imports the hardware drivers.
+
+    Args:
+        config: Full configuration.
+
+    Returns:
+        A ready cell; call :meth:`Cell.close` when done.
+
+    Raises:
+        ConfigError: If the cell section is inconsistent.
+        DeviceError: If a device cannot be reached.
+    """
+    if config.cell.kind == "sim":
+        from bt_insert.sim.cell import build_sim_cell
+
+        return build_sim_cell(config)
+    from bt_insert.drivers.real_cell import build_real_cell
+
+    return build_real_cell(config)

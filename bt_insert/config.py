@@ -1,0 +1,378 @@
+"""Every tunable of bt_insert as pydantic models, with the paper's values as defaults.
+
+A configuration is one YAML mapping whose top-level keys are the sections below. Unknown
+keys are errors. Loading goes through :func:`load_config`, which reports the offending key
+path and the reason, e.g. ``cell.yaml: insertion.spiral.max_radius_mm: Input should be
+greater than 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from bt_insert.errors import ConfigError
+
+
+class Section(BaseModel):
+    """Base of every configuration section: unknown keys are rejected."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class DetectionConfig(Section):
+    """Hole detection on the overview image."""
+
+    segmenter: Literal["classical", "fastsam", "sam"] = "classical"
+    weights: Path | None = Field(None, description="FastSAM .pt file or SAM model directory")
+    z_threshold_mm: float = Field(50.0, description="Masks whose mean height is below are dropped")
+    overview_height_mm: float = Field(500.0, gt=0, description="Camera height above the table")
+    min_hole_area_mm2: float = Field(3.0, gt=0)
+    max_hole_area_mm2: float = Field(1500.0, gt=0)
+    plane_distance_mm: float = Field(1.0, gt=0, description="RANSAC inlier distance")
+    below_plane_mm: float = Field(1.5, gt=0, description="Depth below the plate that marks a hole")
+    ring_width_mm: float = Field(3.0, gt=0, description="Ring around a hole for the plate plane")
+
+    @model_validator(mode="after")
+    def _areas_ordered(self) -> DetectionConfig:
+        if self.min_hole_area_mm2 >= self.max_hole_area_mm2:
+            raise ValueError("min_hole_area_mm2 must be smaller than max_hole_area_mm2")
+        return self
+
+
+class PegViewsConfig(Section):
+    """Where the peg's two views come from."""
+
+    source: Literal["camera", "files"] = "camera"
+    cross_section: Path | None = None
+    angled: Path | None = None
+
+    @model_validator(mode="after")
+    def _files_given(self) -> PegViewsConfig:
+        if self.source == "files" and (self.cross_section is None or self.angled is None):
+            raise ValueError("source 'files' needs both cross_section and angled image paths")
+        return self
+
+
+class ViewsConfig(Section):
+    """Per-candidate views: top-down cross-section and an angled view."""
+
+    angled_view_deg: float = Field(30.0, ge=0, lt=90)
+    view_distance_mm: float = Field(150.0, gt=0, description="Camera distance for hole close-ups")
+    crop_size_px: int = Field(256, ge=16)
+    crop_margin_mm: float = Field(6.0, ge=0, description="Margin around the hole in a crop")
+    peg: PegViewsConfig = PegViewsConfig()
+
+
+class VLMConfig(Section):
+    """Local transformers vision-language model."""
+
+    model_path: str = Field(
+        "llava-hf/llava-onevision-qwen2-7b-ov-hf",
+        description="Local directory or a repo id already in the local Hugging Face cache",
+    )
+    device: str = "auto"
+    dtype: Literal["auto", "float32", "bfloat16", "float16"] = "auto"
+    max_batch: int = Field(8, ge=1)
+
+
+class RemoteConfig(Section):
+    """OpenAI-compatible chat-completions server (vLLM, SGLang)."""
+
+    url: str = "http://127.0.0.1:8000/v1"
+    model: str = "llava-hf/llava-onevision-qwen2-7b-ov-hf"
+    api_key_env: str = "BT_INSERT_API_KEY"
+    timeout_s: float = Field(60.0, gt=0)
+    retries: int = Field(2, ge=0)
+    verify_tls: bool = True
+    top_logprobs: int = Field(20, ge=2)
+
+
+class ScoringConfig(Section):
+    """Peg-hole matching and yaw ranking."""
+
+    scorer: Literal["default", "vlm", "remote"] = "default"
+    variant: Literal["two", "cross", "angled", "three"] = "two"
+    vlm: VLMConfig = VLMConfig()
+    remote: RemoteConfig = RemoteConfig()
+
+
+class SpiralConfig(Section):
+    """Archimedean spiral search."""
+
+    max_radius_mm: float = Field(5.0, gt=0)
+    turns: float = Field(10.0, gt=0)
+    tangential_speed_mm_s: float = Field(4.0, gt=0)
+
+
+class InsertionConfig(Section):
+    """The insertion attempt and its retries."""
+
+    n_id: int = Field(2, ge=1, description="Holes tried, best first")
+    n_se2: int = Field(2, ge=1, le=4, description="Yaw hypotheses tried per hole")
+    approach_height_mm: float = Field(3.0, gt=0, description="Height above the hole for the approach")
+    contact_force_n: float = Field(1.0, gt=0)
+    approach_speed_mm_s: float = Field(2.0, gt=0, description="Descent speed before contact")
+    contact_search_depth_mm: float = Field(8.0, gt=0, description="Descent below the approach with no contact fails")
+    insertion_depth_mm: float = Field(2.0, gt=0, description="Drop below the contact height that means inserted")
+    retract_height_mm: float = Field(40.0, gt=0, description="Retract to this height above the hole")
+    spiral: SpiralConfig = SpiralConfig()
+
+
+class AdmittanceConfig(Section):
+    """Stiffness law along the tool axis: v = (F_measured - F_desired) / damping."""
+
+    damping_n_s_per_mm: float = Field(0.5, gt=0)
+    max_speed_mm_s: float = Field(5.0, gt=0)
+
+
+class WorkspaceConfig(Section):
+    """Axis-aligned box of allowed tool positions in the world frame (mm)."""
+
+    min_mm: tuple[float, float, float] = (-600.0, -600.0, 0.0)
+    max_mm: tuple[float, float, float] = (600.0, 600.0, 800.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> WorkspaceConfig:
+        if any(lo >= hi for lo, hi in zip(self.min_mm, self.max_mm, strict=True)):
+            raise ValueError("every min_mm entry must be smaller than the max_mm entry")
+        return self
+
+
+class MotionConfig(Section):
+    """Trajectory limits (ruckig), control law and tolerances."""
+
+    max_velocity_mm_s: float = Field(150.0, gt=0)
+    max_acceleration_mm_s2: float = Field(1000.0, gt=0)
+    max_jerk_mm_s3: float = Field(10000.0, gt=0)
+    max_angular_velocity_rad_s: float = Field(1.5, gt=0)
+    max_angular_acceleration_rad_s2: float = Field(8.0, gt=0)
+    max_angular_jerk_rad_s3: float = Field(80.0, gt=0)
+    position_tolerance_mm: float = Field(0.05, gt=0)
+    angle_tolerance_deg: float = Field(0.1, gt=0)
+    admittance: AdmittanceConfig = AdmittanceConfig()
+    workspace: WorkspaceConfig = WorkspaceConfig()
+
+
+class SafetyConfig(Section):
+    """Limits that halt motion."""
+
+    max_force_n: float = Field(15.0, gt=0)
+    max_torque_nm: float = Field(1.5, gt=0)
+    stale_periods: int = Field(5, ge=1, description="Missing sensor periods before data is stale")
+
+
+class FTSensorConfig(Section):
+    """Robotous RFT sensor on CAN (the simulated cell uses the same driver on a virtual bus)."""
+
+    interface: str = "virtual"
+    channel: str = "bt_insert_ft"
+    bitrate: int = Field(1_000_000, gt=0)
+    model: str = "RFT64-6A01"
+    host_id: int = Field(0x64, ge=0, le=0x7FF)
+    data_ids: tuple[int, int] = (0x01, 0x02)
+    rate_hz: int = 1000
+    history: int = Field(2000, ge=1)
+
+    @field_validator("rate_hz")
+    @classmethod
+    def _known_rate(cls, value: int) -> int:
+        allowed = (10, 20, 50, 100, 200, 333, 500, 1000)
+        if value not in allowed:
+            raise ValueError(f"rate_hz must be one of {allowed}")
+        return value
+
+
+def _identity() -> list[list[float]]:
+    return np.eye(4).tolist()
+
+
+def _default_hand_eye() -> list[list[float]]:
+    # Camera 60 mm behind the tool centre point along tool -x, 80 mm up the tool axis,
+    # looking along the tool axis: a wrist camera beside the gripper.
+    return [
+        [1.0, 0.0, 0.0, -60.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [0.0, 0.0, 1.0, -80.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+
+
+class CellConfig(Section):
+    """Which cell runs and how its devices are reached."""
+
+    kind: Literal["sim", "real"] = "sim"
+    cycle_time_s: float = Field(0.0035, gt=0, description="Robot control cycle")
+    T_tool_camera: list[list[float]] = Field(default_factory=_default_hand_eye)
+    ft: FTSensorConfig = FTSensorConfig()
+    robot: dict[str, Any] = Field(default_factory=dict, description="Real robot driver settings")
+    camera: dict[str, Any] = Field(default_factory=dict, description="Real camera driver settings")
+
+    @field_validator("T_tool_camera")
+    @classmethod
+    def _rigid(cls, value: list[list[float]]) -> list[list[float]]:
+        from bt_insert.geometry import check_transform
+
+        check_transform(value, "T_tool_camera")
+        return value
+
+    @property
+    def hand_eye(self) -> np.ndarray:
+        """``T_tool_camera`` as a 4x4 array."""
+        return np.asarray(self.T_tool_camera, dtype=float)
+
+
+class SimConfig(Section):
+    """The simulated cell."""
+
+    scene: str = Field("nuc-backpanel", description="Built-in scene name or a YAML file")
+    peg: str = Field("hdmi", description="Name of the hole whose mating peg is held")
+    seed: int = 0
+    noise: Literal["none", "realistic"] = "none"
+    contact_stiffness_n_per_mm: float = Field(40.0, gt=0)
+    force_noise_n: float = Field(0.01, ge=0)
+    peg_grasp_offset_mm: tuple[float, float] = (0.0, 0.0)
+    peg_grasp_yaw_deg: float = 0.0
+
+
+class TreeConfig(Section):
+    """Ticking of the behaviour tree."""
+
+    tick_period_s: float = Field(0.035, gt=0, description="Time between ticks (10 control cycles)")
+    max_ticks: int = Field(200_000, ge=1)
+    worker_threads: int = Field(1, ge=1)
+
+
+class Config(Section):
+    """The whole configuration."""
+
+    detection: DetectionConfig = DetectionConfig()
+    views: ViewsConfig = ViewsConfig()
+    scoring: ScoringConfig = ScoringConfig()
+    insertion: InsertionConfig = InsertionConfig()
+    motion: MotionConfig = MotionConfig()
+    safety: SafetyConfig = SafetyConfig()
+    cell: CellConfig = CellConfig()
+    sim: SimConfig = SimConfig()
+    tree: TreeConfig = TreeConfig()
+
+    @property
+    def cycles_per_tick(self) -> int:
+        """Control cycles run between two ticks in lockstep time."""
+        return max(1, round(self.tree.tick_period_s / self.cell.cycle_time_s))
+
+    @property
+    def angle_tolerance_rad(self) -> float:
+        """``motion.angle_tolerance_deg`` in radians."""
+        return math.radians(self.motion.angle_tolerance_deg)
+
+
+def format_validation_error(error: ValidationError, source: str) -> str:
+    """Turns a pydantic error into ``source: key.path: reason`` lines.
+
+    Args:
+        error: The validation error.
+        source: File name or other origin to prefix.
+
+    Returns:
+        One line per problem.
+    """
+    lines = []
+    for item in error.errors():
+        path = ".".join(str(part) for part in item["loc"]) or "(top level)"
+        lines.append(f"{source}: {path}: {item['msg']}")
+    return "\n".join(lines)
+
+
+def config_from_dict(data: dict[str, Any] | None, source: str = "<config>") -> Config:
+    """Validates a mapping into a :class:`Config`.
+
+    Args:
+        data: Parsed YAML mapping (None means all defaults).
+        source: Origin used in error messages.
+
+    Returns:
+        The configuration.
+
+    Raises:
+        ConfigError: Naming the key path and the reason.
+    """
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: top level must be a mapping, got {type(data).__name__}")
+    try:
+        return Config.model_validate(data)
+    except ValidationError as error:
+        raise ConfigError(format_validation_error(error, source)) from None
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Loads a YAML configuration file with ``yaml.safe_load``.
+
+    Args:
+        path: File to read; None gives the defaults.
+
+    Returns:
+        The configuration.
+
+    Raises:
+        ConfigError: If the file is missing, is not YAML, or fails validation.
+    """
+    if path is None:
+        return Config()
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError(f"{file}: cannot read: {error.strerror or error}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{file}: not valid YAML: {error}") from None
+    return config_from_dict(data, str(file))
+
+
+def with_overrides(config: Config, overrides: dict[str, Any], source: str = "<override>") -> Config:
+    """Returns a copy of ``config`` with dotted-key overrides applied and revalidated.
+
+    Args:
+        config: Base configuration.
+        overrides: Mapping such as ``{"sim.seed": 3, "scoring.scorer": "vlm"}``.
+        source: Origin used in error messages.
+
+    Returns:
+        The new configuration.
+
+    Raises:
+        ConfigError: If a key does not exist or a value is invalid.
+    """
+    data = config.model_dump(mode="json")
+    for dotted, value in overrides.items():
+        node = data
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            if not isinstance(node, dict) or part not in node:
+                raise ConfigError(f"{source}: {dotted}: no such key")
+            node = node[part]
+        if not isinstance(node, dict) or parts[-1] not in node:
+            raise ConfigError(f"{source}: {dotted}: no such key")
+        node[parts[-1]] = value
+    return config_from_dict(data, source)
+
+
+def dump_config(config: Config) -> str:
+    """Serialises a configuration as YAML.
+
+    Args:
+        config: The configuration.
+
+    Returns:
+        YAML text that :func:`load_config` reads back to an equal configuration.
+    """
+    return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)

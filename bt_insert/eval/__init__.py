@@ -1,0 +1,1 @@
+"""Evaluation harness: matching tables and end-to-end insertion benchmark."""

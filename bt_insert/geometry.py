@@ -1,0 +1,320 @@
+"""SE(3) and SE(2) helpers on numpy: the one place for pose maths.
+
+Conventions used across the package:
+
+* Lengths in millimetres, angles in radians, forces in newtons, time in seconds.
+* A pose is a 4x4 homogeneous transform ``T_a_b`` that maps points expressed in
+  frame ``b`` into frame ``a`` (``p_a = T_a_b @ p_b``).
+* ``xyzabc`` is the MELFA pose vector ``[x, y, z, a, b, c]`` with the rotation
+  ``R = Rz(c) @ Ry(b) @ Rx(a)`` (fixed axes X, then Y, then Z).
+* A *tool-down* pose has the tool z axis pointing at the table (world -z) and a
+  yaw about world z; ``tool_down_pose(x, y, z, yaw)`` builds one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def rot_x(angle: float) -> FloatArray:
+    """Rotation matrix about the x axis.
+
+    Args:
+        angle: Rotation angle in radians.
+
+    Returns:
+        The 3x3 rotation matrix.
+    """
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle: float) -> FloatArray:
+    """Rotation matrix about the y axis.
+
+    Args:
+        angle: Rotation angle in radians.
+
+    Returns:
+        The 3x3 rotation matrix.
+    """
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle: float) -> FloatArray:
+    """Rotation matrix about the z axis.
+
+    Args:
+        angle: Rotation angle in radians.
+
+    Returns:
+        The 3x3 rotation matrix.
+    """
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def make_transform(rotation: ArrayLike | None = None, translation: ArrayLike | None = None) -> FloatArray:
+    """Builds a 4x4 homogeneous transform.
+
+    Args:
+        rotation: 3x3 rotation matrix; identity when omitted.
+        translation: 3-vector; zero when omitted.
+
+    Returns:
+        The 4x4 transform.
+
+    Raises:
+        ValueError: If the shapes are wrong.
+    """
+    T = np.eye(4)
+    if rotation is not None:
+        R = np.asarray(rotation, dtype=float)
+        if R.shape != (3, 3):
+            raise ValueError(f"rotation must be 3x3, got shape {R.shape}")
+        T[:3, :3] = R
+    if translation is not None:
+        t = np.asarray(translation, dtype=float).reshape(-1)
+        if t.shape != (3,):
+            raise ValueError(f"translation must have 3 elements, got {t.shape[0]}")
+        T[:3, 3] = t
+    return T
+
+
+def check_transform(T: ArrayLike, name: str = "transform", atol: float = 1e-6) -> FloatArray:
+    """Validates a homogeneous transform.
+
+    Args:
+        T: Candidate 4x4 transform.
+        name: Name used in the error message.
+        atol: Tolerance on orthonormality and on the last row.
+
+    Returns:
+        The transform as a float array.
+
+    Raises:
+        ValueError: If ``T`` is not a rigid 4x4 transform.
+    """
+    A = np.asarray(T, dtype=float)
+    if A.shape != (4, 4):
+        raise ValueError(f"{name} must be 4x4, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise ValueError(f"{name} has non-finite entries")
+    if not np.allclose(A[3], [0.0, 0.0, 0.0, 1.0], atol=atol):
+        raise ValueError(f"{name} last row must be [0, 0, 0, 1], got {A[3].tolist()}")
+    R = A[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+        raise ValueError(f"{name} rotation is not a proper rotation matrix")
+    return A
+
+
+def invert(T: ArrayLike) -> FloatArray:
+    """Inverts a rigid transform without a general matrix inverse.
+
+    Args:
+        T: 4x4 rigid transform ``T_a_b``.
+
+    Returns:
+        ``T_b_a``.
+    """
+    A = np.asarray(T, dtype=float)
+    R = A[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ A[:3, 3]
+    return out
+
+
+def compose(*transforms: ArrayLike) -> FloatArray:
+    """Composes transforms left to right (``compose(A, B) == A @ B``).
+
+    Args:
+        *transforms: 4x4 transforms.
+
+    Returns:
+        Their product.
+    """
+    out = np.eye(4)
+    for T in transforms:
+        out = out @ np.asarray(T, dtype=float)
+    return out
+
+
+def transform_points(T: ArrayLike, points: ArrayLike) -> FloatArray:
+    """Applies a transform to an array of 3D points.
+
+    Args:
+        T: 4x4 transform.
+        points: Array of shape (N, 3) or (3,).
+
+    Returns:
+        Transformed points with the input's shape.
+    """
+    A = np.asarray(T, dtype=float)
+    P = np.asarray(points, dtype=float)
+    out = P.reshape(-1, 3) @ A[:3, :3].T + A[:3, 3]
+    return out.reshape(P.shape)
+
+
+def transform_from_xyzabc(pose: ArrayLike) -> FloatArray:
+    """Converts a MELFA ``[x, y, z, a, b, c]`` vector into a 4x4 transform.
+
+    Args:
+        pose: Position in mm and fixed-axis XYZ angles in radians.
+
+    Returns:
+        The 4x4 transform.
+    """
+    x, y, z, a, b, c = (float(v) for v in np.asarray(pose, dtype=float).reshape(6))
+    return make_transform(rot_z(c) @ rot_y(b) @ rot_x(a), [x, y, z])
+
+
+def xyzabc_from_transform(T: ArrayLike) -> FloatArray:
+    """Converts a 4x4 transform into a MELFA ``[x, y, z, a, b, c]`` vector.
+
+    At the gimbal singularity (b = +-90 degrees) ``a`` is set to zero.
+
+    Args:
+        T: 4x4 rigid transform.
+
+    Returns:
+        The 6-vector.
+    """
+    A = np.asarray(T, dtype=float)
+    R = A[:3, :3]
+    sy = -R[2, 0]
+    b = math.asin(max(-1.0, min(1.0, sy)))
+    if abs(abs(sy) - 1.0) < 1e-9:
+        a = 0.0
+        c = math.atan2(-R[0, 1], R[1, 1])
+    else:
+        a = math.atan2(R[2, 1], R[2, 2])
+        c = math.atan2(R[1, 0], R[0, 0])
+    return np.array([A[0, 3], A[1, 3], A[2, 3], a, b, c])
+
+
+def tool_down_pose(x: float, y: float, z: float, yaw: float = 0.0) -> FloatArray:
+    """Pose of a tool pointing straight down at the table, turned by ``yaw``.
+
+    Args:
+        x: World x of the tool centre point in mm.
+        y: World y in mm.
+        z: World z in mm.
+        yaw: Rotation about world z in radians; at zero the tool x axis is world x.
+
+    Returns:
+        ``T_world_tool``.
+    """
+    return make_transform(rot_z(yaw) @ rot_x(math.pi), [x, y, z])
+
+
+def tool_yaw(T: ArrayLike) -> float:
+    """Yaw of a tool about world z: the heading of its x axis in the world xy plane.
+
+    Args:
+        T: ``T_world_tool``.
+
+    Returns:
+        Yaw in radians in (-pi, pi].
+    """
+    A = np.asarray(T, dtype=float)
+    return math.atan2(A[1, 0], A[0, 0])
+
+
+def look_at(eye: ArrayLike, target: ArrayLike, up_hint: ArrayLike = (0.0, 1.0, 0.0)) -> FloatArray:
+    """Camera pose at ``eye`` whose optical axis (+z) points at ``target``.
+
+    The camera frame follows the pinhole convention: x right, y down, z forward.
+    Its image "up" (-y) is chosen as close as possible to ``up_hint``.
+
+    Args:
+        eye: Camera position in the world, mm.
+        target: Point the camera looks at, mm.
+        up_hint: World direction that should appear upward in the image.
+
+    Returns:
+        ``T_world_camera``.
+
+    Raises:
+        ValueError: If eye and target coincide or the hint is parallel to the axis.
+    """
+    e = np.asarray(eye, dtype=float)
+    forward = np.asarray(target, dtype=float) - e
+    norm = np.linalg.norm(forward)
+    if norm < 1e-9:
+        raise ValueError("look_at: eye and target coincide")
+    z = forward / norm
+    up = np.asarray(up_hint, dtype=float)
+    y = -(up - np.dot(up, z) * z)
+    ny = np.linalg.norm(y)
+    if ny < 1e-9:
+        raise ValueError("look_at: up_hint is parallel to the viewing direction")
+    y /= ny
+    x = np.cross(y, z)
+    return make_transform(np.column_stack([x, y, z]), e)
+
+
+def wrap_angle(angle: float) -> float:
+    """Wraps an angle into (-pi, pi].
+
+    Args:
+        angle: Angle in radians.
+
+    Returns:
+        The equivalent angle in (-pi, pi].
+    """
+    wrapped = math.remainder(angle, 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+def angle_difference(a: float, b: float) -> float:
+    """Smallest signed difference ``a - b`` of two angles.
+
+    Args:
+        a: Angle in radians.
+        b: Angle in radians.
+
+    Returns:
+        The difference in (-pi, pi].
+    """
+    return wrap_angle(a - b)
+
+
+def se2_matrix(x: float, y: float, theta: float) -> FloatArray:
+    """3x3 homogeneous matrix of a planar pose.
+
+    Args:
+        x: Translation x.
+        y: Translation y.
+        theta: Rotation in radians.
+
+    Returns:
+        The 3x3 SE(2) matrix.
+    """
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
+
+
+def se2_apply(x: float, y: float, theta: float, points: ArrayLike) -> FloatArray:
+    """Applies a planar pose to (N, 2) points.
+
+    Args:
+        x: Translation x.
+        y: Translation y.
+        theta: Rotation in radians.
+        points: Array of shape (N, 2) or (2,).
+
+    Returns:
+        Transformed points with the input's shape.
+    """
+    P = np.asarray(points, dtype=float)
+    c, s = math.cos(theta), math.sin(theta)
+    R = np.array([[c, -s], [s, c]])
+    out = P.reshape(-1, 2) @ R.T + np.array([x, y])
+    return out.reshape(P.shape)

@@ -1,0 +1,1 @@
+"""Motion: fixed-cycle control loop and the ruckig-based primitives."""

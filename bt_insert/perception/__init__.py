@@ -1,0 +1,1 @@
+"""Hole perception: segmentation, localisation, yaw canonicalisation and views."""

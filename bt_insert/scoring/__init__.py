@@ -1,0 +1,1 @@
+"""Peg-hole matching and yaw ranking: scorers and the ranking rule."""

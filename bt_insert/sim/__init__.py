@@ -1,0 +1,1 @@
+"""Simulated cell: scenes, renderer, contact model, simulated devices."""

@@ -1,0 +1,1 @@
+"""Tree assemblies (installed as bt_insert.trees)."""
