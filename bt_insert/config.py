@@ -32,6 +32,9 @@ class DetectionConfig(Section):
     weights: Path | None = Field(None, description="FastSAM .pt file or SAM model directory")
     z_threshold_mm: float = Field(50.0, description="Masks whose mean height is below are dropped")
     overview_height_mm: float = Field(500.0, gt=0, description="Camera height above the table")
+    overview_xy_mm: tuple[float, float] = Field(
+        (0.0, 0.0), description="World xy above which the overview is taken (rough hole area)"
+    )
     min_hole_area_mm2: float = Field(3.0, gt=0)
     max_hole_area_mm2: float = Field(1500.0, gt=0)
     plane_distance_mm: float = Field(1.0, gt=0, description="RANSAC inlier distance")
@@ -108,6 +111,12 @@ class SpiralConfig(Section):
     max_radius_mm: float = Field(5.0, gt=0)
     turns: float = Field(10.0, gt=0)
     tangential_speed_mm_s: float = Field(4.0, gt=0)
+    pause_drop_mm: float = Field(
+        0.5, gt=0, description="Drop below the contact height that pauses the spiral (peg falling in)"
+    )
+    stuck_timeout_s: float = Field(
+        1.0, gt=0, description="Paused this long without inserting fails"
+    )
 
 
 class InsertionConfig(Section):
@@ -120,12 +129,19 @@ class InsertionConfig(Section):
     approach_speed_mm_s: float = Field(2.0, gt=0, description="Descent speed before contact")
     contact_search_depth_mm: float = Field(8.0, gt=0, description="Descent below the approach with no contact fails")
     insertion_depth_mm: float = Field(2.0, gt=0, description="Drop below the contact height that means inserted")
+    contact_force_tolerance_n: float = Field(
+        0.2, gt=0, description="Band around contact_force_n that counts as settled"
+    )
+    contact_settle_s: float = Field(0.1, gt=0, description="Time in the band before contact succeeds")
+    contact_settle_timeout_s: float = Field(
+        2.0, gt=0, description="Contact that does not settle this long fails"
+    )
     retract_height_mm: float = Field(40.0, gt=0, description="Retract to this height above the hole")
     spiral: SpiralConfig = SpiralConfig()
 
 
 class AdmittanceConfig(Section):
-    """Stiffness law along the tool axis: v = (F_measured - F_desired) / damping."""
+    """Stiffness law along the tool axis: upward speed v = (F_measured - F_desired) / damping."""
 
     damping_n_s_per_mm: float = Field(0.5, gt=0)
     max_speed_mm_s: float = Field(5.0, gt=0)
@@ -155,6 +171,9 @@ class MotionConfig(Section):
     max_angular_jerk_rad_s3: float = Field(80.0, gt=0)
     position_tolerance_mm: float = Field(0.05, gt=0)
     angle_tolerance_deg: float = Field(0.1, gt=0)
+    settle_timeout_s: float = Field(
+        0.5, gt=0, description="A move still out of tolerance this long after its trajectory fails"
+    )
     admittance: AdmittanceConfig = AdmittanceConfig()
     workspace: WorkspaceConfig = WorkspaceConfig()
 
@@ -178,6 +197,7 @@ class FTSensorConfig(Section):
     data_ids: tuple[int, int] = (0x01, 0x02)
     rate_hz: int = 1000
     history: int = Field(2000, ge=1)
+    reply_timeout_s: float = Field(0.1, gt=0, description="Wait for a command reply (wall time)")
 
     @field_validator("rate_hz")
     @classmethod
@@ -185,6 +205,22 @@ class FTSensorConfig(Section):
         allowed = (10, 20, 50, 100, 200, 333, 500, 1000)
         if value not in allowed:
             raise ValueError(f"rate_hz must be one of {allowed}")
+        return value
+
+    @field_validator("model")
+    @classmethod
+    def _known_model(cls, value: str) -> str:
+        from bt_insert.rft_protocol import MODEL_SCALES
+
+        if value.strip().upper() not in MODEL_SCALES:
+            raise ValueError(f"unknown RFT model; known models: {', '.join(MODEL_SCALES)}")
+        return value
+
+    @field_validator("data_ids")
+    @classmethod
+    def _distinct_ids(cls, value: tuple[int, int]) -> tuple[int, int]:
+        if value[0] == value[1] or not all(0 <= can_id <= 0x7FF for can_id in value):
+            raise ValueError("data_ids must be two different 11-bit CAN ids")
         return value
 
 
@@ -203,6 +239,63 @@ def _default_hand_eye() -> list[list[float]]:
     ]
 
 
+# Controller cycle of MELFA real-time external control, by controller type.
+MELFA_CYCLE_S = {"R": 0.0035, "D": 0.0035, "Q": 0.0071}
+
+
+class RobotDriverConfig(Section):
+    """MELFA real-time external control (Mxt) over UDP."""
+
+    driver: Literal["melfa"] = "melfa"
+    address: str = Field("192.168.0.20", description="Robot controller IP address")
+    port: int = Field(10000, ge=1, le=65535, description="Controller real-time control port")
+    pc_address: str = Field("192.168.0.2", description="This PC's IP, opened by the robot program")
+    local_port: int = Field(0, ge=0, le=65535, description="UDP port bound here; 0 = any free port")
+    controller: Literal["R", "D", "Q"] = Field("D", description="R/D: 3.5 ms cycle, Q: 7.1 ms")
+    max_step_mm: float = Field(1.0, gt=0, description="Largest setpoint translation per cycle")
+    max_step_deg: float = Field(0.5, gt=0, description="Largest setpoint rotation per cycle")
+    timeout_periods: int = Field(2, ge=1, description="Cycles without a reply before a fault")
+    connect_timeout_s: float = Field(2.0, gt=0, description="Wait for the handshake reply")
+    filter_ms: int = Field(10, ge=0, description="Mxt filter time constant in the robot program")
+    T_world_base: list[list[float]] = Field(default_factory=_identity)
+
+    @field_validator("address", "pc_address")
+    @classmethod
+    def _ip(cls, value: str) -> str:
+        import ipaddress
+
+        try:
+            ipaddress.ip_address(value)
+        except ValueError:
+            raise ValueError(f"must be an IP address, got {value!r}") from None
+        return value
+
+    @field_validator("T_world_base")
+    @classmethod
+    def _rigid_base(cls, value: list[list[float]]) -> list[list[float]]:
+        from bt_insert.geometry import check_transform
+
+        check_transform(value, "T_world_base")
+        return value
+
+    @property
+    def cycle_time_s(self) -> float:
+        """Control cycle of the configured controller type in seconds."""
+        return MELFA_CYCLE_S[self.controller]
+
+
+class CameraDriverConfig(Section):
+    """Intel RealSense wrist camera (pyrealsense2, the ``realsense`` extra)."""
+
+    driver: Literal["realsense"] = "realsense"
+    serial: str | None = Field(None, description="Device serial number; None = the only device")
+    width: int = Field(1280, gt=0)
+    height: int = Field(720, gt=0)
+    fps: int = Field(30, gt=0)
+    frame_timeout_s: float = Field(2.0, gt=0, description="Wait for one frame set")
+    warmup_frames: int = Field(30, ge=0, description="Frames dropped after start (auto exposure)")
+
+
 class CellConfig(Section):
     """Which cell runs and how its devices are reached."""
 
@@ -210,8 +303,18 @@ class CellConfig(Section):
     cycle_time_s: float = Field(0.0035, gt=0, description="Robot control cycle")
     T_tool_camera: list[list[float]] = Field(default_factory=_default_hand_eye)
     ft: FTSensorConfig = FTSensorConfig()
-    robot: dict[str, Any] = Field(default_factory=dict, description="Real robot driver settings")
-    camera: dict[str, Any] = Field(default_factory=dict, description="Real camera driver settings")
+    robot: RobotDriverConfig = RobotDriverConfig()
+    camera: CameraDriverConfig = CameraDriverConfig()
+
+    @model_validator(mode="after")
+    def _cycle_follows_controller(self) -> CellConfig:
+        expected = self.robot.cycle_time_s
+        if self.kind == "real" and not math.isclose(self.cycle_time_s, expected, abs_tol=1e-6):
+            raise ValueError(
+                f"cycle_time_s {self.cycle_time_s} does not match the {self.robot.controller}-type "
+                f"controller cycle {expected} (robot.controller)"
+            )
+        return self
 
     @field_validator("T_tool_camera")
     @classmethod

@@ -318,3 +318,60 @@ def se2_apply(x: float, y: float, theta: float, points: ArrayLike) -> FloatArray
     R = np.array([[c, -s], [s, c]])
     out = P.reshape(-1, 2) @ R.T + np.array([x, y])
     return out.reshape(P.shape)
+
+
+def skew(v: ArrayLike) -> FloatArray:
+    """Cross-product matrix ``[v]x`` with ``skew(v) @ w == cross(v, w)``.
+
+    Args:
+        v: 3-vector.
+
+    Returns:
+        The 3x3 skew-symmetric matrix.
+    """
+    x, y, z = (float(c) for c in np.asarray(v, dtype=float).reshape(3))
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def rotation_from_vector(rotvec: ArrayLike) -> FloatArray:
+    """Rotation matrix of a rotation vector (axis times angle), by Rodrigues' formula.
+
+    Args:
+        rotvec: 3-vector; its direction is the axis, its norm the angle in radians.
+
+    Returns:
+        The 3x3 rotation matrix.
+    """
+    r = np.asarray(rotvec, dtype=float).reshape(3)
+    angle = float(np.linalg.norm(r))
+    K = skew(r)
+    if angle < 1e-8:
+        # Second-order Taylor terms keep the result orthonormal to ~1e-16 near zero.
+        return np.eye(3) + K + 0.5 * (K @ K)
+    return np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / angle**2) * (K @ K)
+
+
+def rotation_vector(R: ArrayLike) -> FloatArray:
+    """Rotation vector (axis times angle, angle in [0, pi]) of a rotation matrix.
+
+    Args:
+        R: 3x3 rotation matrix.
+
+    Returns:
+        The 3-vector.
+    """
+    M = np.asarray(R, dtype=float)
+    cos_angle = max(-1.0, min(1.0, (float(np.trace(M)) - 1.0) / 2.0))
+    angle = math.acos(cos_angle)
+    axis_sin = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    if angle < 1e-8:
+        return axis_sin
+    if angle > math.pi - 1e-4:
+        # Near pi the antisymmetric part vanishes: take the axis from the symmetric part.
+        S = (M + np.eye(3)) / 2.0
+        column = int(np.argmax(np.diag(S)))
+        axis = S[:, column] / math.sqrt(max(S[column, column], 1e-300))
+        if np.dot(axis, axis_sin) < 0.0:
+            axis = -axis
+        return axis / np.linalg.norm(axis) * angle
+    return axis_sin * (angle / math.sin(angle))

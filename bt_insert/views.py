@@ -12,6 +12,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from bt_insert.cell import CameraIntrinsics
 from bt_insert.errors import InputError
 
 ViewKind = Literal["cross", "angled"]
@@ -29,6 +30,9 @@ class View:
             (files without a scale, angled views).
         depth_mm: Optional (H, W) float depth crop aligned with ``image``, 0 = missing.
         mask: Optional (H, W) bool mask of the opening (hole) or tip face (peg).
+        intrinsics: Optional pinhole intrinsics of the crop itself (principal point shifted
+            by the crop offset), so pixels of the view can be back-projected.
+        T_world_camera: Optional pose of the camera that took the view, at capture.
     """
 
     image: NDArray[np.uint8]
@@ -36,6 +40,8 @@ class View:
     mm_per_px: float | None = None
     depth_mm: NDArray[np.float32] | None = None
     mask: NDArray[np.bool_] | None = None
+    intrinsics: CameraIntrinsics | None = None
+    T_world_camera: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         if self.image.ndim != 3 or self.image.shape[2] != 3 or self.image.dtype != np.uint8:

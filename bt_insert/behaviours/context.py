@@ -1,0 +1,60 @@
+"""What the behaviours of a tree share at run time, handed to them in ``setup()``.
+
+Trees are assembled from the configuration alone (``create_root(config)``); the runner
+builds the cell and its services and passes a :class:`Context` through
+``BehaviourTree.setup(context=...)``. Behaviours never construct hardware themselves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from bt_insert.cell import Cell
+from bt_insert.config import Config
+from bt_insert.worker import Worker
+
+if TYPE_CHECKING:
+    from bt_insert.motion.control_loop import ControlLoop
+    from bt_insert.perception.segmentation import Segmenter
+    from bt_insert.scoring.answer import Scorer
+
+
+@dataclass
+class Context:
+    """Run-time services of one episode.
+
+    Attributes:
+        config: The configuration.
+        cell: The robot cell.
+        loop: The control loop that runs motion primitives.
+        scorer: Peg-hole matching and yaw ranking.
+        segmenter: Hole segmenter for the overview.
+        worker: Background jobs (perception, scoring).
+    """
+
+    config: Config
+    cell: Cell
+    loop: ControlLoop
+    scorer: Scorer
+    segmenter: Segmenter
+    worker: Worker
+
+
+def context_from(kwargs: dict[str, Any], behaviour_name: str) -> Context:
+    """Extracts the context from ``setup(**kwargs)``.
+
+    Args:
+        kwargs: Keyword arguments given to ``setup``.
+        behaviour_name: Name of the behaviour asking, for the error message.
+
+    Returns:
+        The context.
+
+    Raises:
+        KeyError: If the tree was set up without ``context=``.
+    """
+    context = kwargs.get("context")
+    if not isinstance(context, Context):
+        raise KeyError(f"{behaviour_name}: setup() needs context=Context(...)")
+    return context

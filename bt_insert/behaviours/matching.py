@@ -1,0 +1,163 @@
+"""Matching behaviours: rank the holes, then rank the yaw hypotheses of one hole."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from py_trees.common import Status
+
+from bt_insert import blackboard
+from bt_insert.behaviours.base import WorkerBehaviour
+from bt_insert.errors import InputError
+from bt_insert.records import YawHypothesis
+from bt_insert.views import ViewPair
+from bt_insert.worker import CancelToken
+
+ROTATIONS_DEG = (0, 90, 180, 270)
+
+
+class RankHoles(WorkerBehaviour[list[Any]]):
+    """Asks the scorer which hole mates with the peg and ranks the candidates."""
+
+    def __init__(self, name: str = "Rank Holes") -> None:
+        super().__init__(name)
+        self.board = blackboard.attach(
+            self, read=("peg_views", "hole_views"), write=("hole_answers", "hole_ranking")
+        )
+
+    def prepare(self, token: CancelToken) -> Callable[[], list[Any]]:
+        """Scores every candidate against the peg in one call."""
+        scorer, peg, holes = self.context.scorer, self.board.peg_views, list(self.board.hole_views)
+        if not holes:
+            raise InputError("no hole views to rank")
+        return lambda: list(scorer.score_holes(peg, holes))
+
+    def on_result(self, result: list[Any]) -> Status:
+        """Stores the answers and the ranking (Yes by descending p, then No by ascending p)."""
+        from bt_insert.scoring.ranking import rank
+
+        ranking = rank(result)
+        self.board.hole_answers = result
+        self.board.hole_ranking = ranking
+        best = result[ranking[0]]
+        self.feedback_message = (
+            f"best candidate {ranking[0]}: {'yes' if best.yes else 'no'} p={best.probability:.3f}"
+        )
+        return Status.SUCCESS
+
+
+def hypotheses_from_ranking(
+    theta_deg: float,
+    answers: list[Any],
+    order: list[int],
+    to_world_yaw: Callable[[float], float],
+    count: int,
+) -> list[YawHypothesis]:
+    """Turns ranked rotation answers into yaw hypotheses.
+
+    The canonical crop is the hole view rotated by ``-theta`` (its long axis along image x);
+    rotation ``r`` turns it a further ``r`` counter-clockwise. If that image matches the peg
+    held at tool yaw 0, the hole is oriented at ``theta - r`` in the image.
+
+    Args:
+        theta_deg: Minimum-area-rectangle angle of the hole, in [0, 90).
+        answers: Scorer answer per rotation in :data:`ROTATIONS_DEG` order.
+        order: Rotation indices, best first.
+        to_world_yaw: Maps an image angle in degrees to a world tool yaw in radians.
+        count: How many hypotheses to keep (N_SE2).
+
+    Returns:
+        Hypotheses, best first.
+    """
+    hypotheses = []
+    for index in order[:count]:
+        rotation = ROTATIONS_DEG[index]
+        image_angle = (theta_deg - rotation) % 360.0
+        hypotheses.append(
+            YawHypothesis(
+                rotation_deg=rotation,
+                image_angle_deg=image_angle,
+                world_yaw=to_world_yaw(image_angle),
+                yes=answers[index].yes,
+                probability=answers[index].probability,
+            )
+        )
+    return hypotheses
+
+
+class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
+    """Ranks the four rotations of the canonical crop of the hole of a given rank.
+
+    Args:
+        hole_rank: Rank of the hole in the hole ranking (0 = best).
+        name: Behaviour name.
+    """
+
+    def __init__(self, hole_rank: int, name: str | None = None) -> None:
+        super().__init__(name or f"Estimate Yaw {hole_rank + 1}")
+        self.hole_rank = hole_rank
+        self.board = blackboard.attach(
+            self,
+            read=("hole_ranking", "hole_views", "peg_views", "candidates"),
+            write=("yaw_hypotheses",),
+        )
+
+    def prepare(self, token: CancelToken) -> Callable[[], list[YawHypothesis]]:
+        """Builds the rotations and the world-yaw mapping of this hole's cross view."""
+        from bt_insert.perception.yaw import (
+            canonical_hole_view,
+            four_rotations,
+            image_angle_to_world_yaw,
+            min_area_rect_theta,
+        )
+        from bt_insert.scoring.ranking import rank
+
+        ranking = self.board.hole_ranking
+        if self.hole_rank >= len(ranking):
+            raise InputError(f"no hole of rank {self.hole_rank + 1}: only {len(ranking)} candidates")
+        index = ranking[self.hole_rank]
+        views: ViewPair = self.board.hole_views[index]
+        candidate = self.board.candidates[index]
+        peg, scorer = self.board.peg_views, self.context.scorer
+        count = self.context.config.insertion.n_se2
+
+        def job() -> list[YawHypothesis]:
+            cross = views.cross
+            if cross.mask is None or cross.T_world_camera is None or cross.intrinsics is None:
+                raise InputError("the cross view lacks a mask or camera pose for yaw estimation")
+            theta = min_area_rect_theta(cross.mask)
+            canonical = canonical_hole_view(cross, theta)
+            rotations = [ViewPair(view, views.angled) for view in four_rotations(canonical)]
+            answers = list(scorer.score_rotations(peg, rotations))
+            center = _mask_centre(cross.mask)
+
+            def to_world(angle_deg: float) -> float:
+                return image_angle_to_world_yaw(
+                    angle_deg, cross.T_world_camera, center, cross.intrinsics, float(candidate.centroid_world[2])
+                )
+
+            return hypotheses_from_ranking(theta, answers, rank(answers), to_world, count)
+
+        return job
+
+    def on_result(self, result: list[YawHypothesis]) -> Status:
+        """Stores the hypotheses of this hole rank."""
+        table = dict(self.board.yaw_hypotheses) if self.board.exists("yaw_hypotheses") else {}
+        table[self.hole_rank] = result
+        self.board.yaw_hypotheses = table
+        self.feedback_message = ", ".join(
+            f"{math.degrees(h.world_yaw):.1f} deg ({'yes' if h.yes else 'no'} {h.probability:.2f})"
+            for h in result
+        )
+        return Status.SUCCESS
+
+
+def _mask_centre(mask: Any) -> tuple[float, float]:
+    import numpy as np
+
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        raise InputError("empty hole mask in the cross view")
+    return float(cols.mean()), float(rows.mean())

@@ -1,0 +1,185 @@
+"""Perception behaviours: the overview, hole detection and the per-hole views."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+
+from bt_insert import blackboard
+from bt_insert.behaviours.base import MotionBehaviour, WorkerBehaviour
+from bt_insert.errors import InputError
+from bt_insert.geometry import compose, invert, look_at
+from bt_insert.views import View, ViewPair
+from bt_insert.worker import CancelToken
+
+
+def overview_tool_pose(config: Any, T_tool_camera: np.ndarray) -> np.ndarray:
+    """Tool pose that puts the camera straight above the work area, image up = world +y.
+
+    Args:
+        config: Full configuration (``detection.overview_xy_mm``, ``overview_height_mm``).
+        T_tool_camera: Hand-eye transform.
+
+    Returns:
+        ``T_world_tool``.
+    """
+    x, y = config.detection.overview_xy_mm
+    height = config.detection.overview_height_mm
+    T_world_camera = look_at((x, y, height), (x, y, 0.0), up_hint=(0.0, 1.0, 0.0))
+    return compose(T_world_camera, invert(T_tool_camera))
+
+
+class MoveToOverview(MotionBehaviour):
+    """Moves the wrist camera to the overview pose above the table."""
+
+    def __init__(self, name: str = "Move To Overview") -> None:
+        super().__init__(name)
+
+    def make_primitive(self) -> Any:
+        """A MoveTo towards the overview pose."""
+        from bt_insert.motion.primitives import MoveTo
+
+        config = self.context.config
+        return MoveTo(overview_tool_pose(config, self.context.cell.T_tool_camera), config)
+
+
+class DetectHoles(WorkerBehaviour[tuple[Any, list[Any]]]):
+    """Captures the overview and detects candidate holes in it (on the worker)."""
+
+    def __init__(self, name: str = "Detect Holes") -> None:
+        super().__init__(name)
+        self.board = blackboard.attach(self, write=("overview", "candidates"))
+
+    def prepare(self, token: CancelToken) -> Callable[[], tuple[Any, list[Any]]]:
+        """Captures and detects with the cell's camera and the configured segmenter."""
+        from bt_insert.perception.localisation import detect_holes
+
+        context = self.context
+        camera, segmenter, config = context.cell.camera, context.segmenter, context.config.detection
+
+        def job() -> tuple[Any, list[Any]]:
+            frame = camera.capture()
+            return frame, detect_holes(frame, segmenter, config)
+
+        return job
+
+    def on_result(self, result: tuple[Any, list[Any]]) -> Status:
+        """Stores the frame and candidates; fails when nothing was found."""
+        frame, candidates = result
+        self.board.overview = frame
+        self.board.candidates = candidates
+        if not candidates:
+            self.feedback_message = "no hole candidates above the height threshold"
+            return Status.FAILURE
+        self.feedback_message = f"{len(candidates)} candidate holes"
+        return Status.SUCCESS
+
+
+@dataclass(frozen=True)
+class _ViewStep:
+    candidate: int
+    kind: str
+    pose: np.ndarray
+
+
+class CaptureViews(MotionBehaviour):
+    """Takes the cross-sectional and angled views of every candidate, then the peg's views.
+
+    For each candidate it moves the camera over the hole (a MoveTo in the control loop),
+    captures and crops on the worker, then moves on. Peg views come from the peg camera
+    or from the files named in ``views.peg``.
+    """
+
+    def __init__(self, name: str = "Capture Views") -> None:
+        super().__init__(name)
+        self.board = blackboard.attach(self, read=("candidates",), write=("hole_views", "peg_views"))
+        self._steps: list[_ViewStep] = []
+        self._views: dict[tuple[int, str], View] = {}
+        self._capture: Any = None
+
+    def initialise(self) -> None:
+        """Plans the view poses and starts the first move."""
+        from bt_insert.perception.view_capture import angled_view_pose, cross_view_pose
+
+        config, hand_eye = self.context.config, self.context.cell.T_tool_camera
+        self._steps = []
+        for index, candidate in enumerate(self.board.candidates):
+            self._steps.append(_ViewStep(index, "cross", cross_view_pose(candidate, config, hand_eye)))
+            self._steps.append(_ViewStep(index, "angled", angled_view_pose(candidate, config, hand_eye)))
+        self._views = {}
+        self._capture = None
+        super().initialise()
+
+    def make_primitive(self) -> Any:
+        """A MoveTo to the next view pose."""
+        from bt_insert.motion.primitives import MoveTo
+
+        return MoveTo(self._steps[0].pose, self.context.config)
+
+    def update(self) -> Status:
+        """Moves, captures, crops; repeats until every view is taken."""
+        if self._capture is not None:
+            if not self._capture.done():
+                return Status.RUNNING
+            step = self._steps.pop(0)
+            self._views[(step.candidate, step.kind)] = self._capture.result()
+            self._capture = None
+            if not self._steps:
+                return self._finish()
+            super().initialise()
+            return Status.RUNNING
+        status = super().update()
+        if status != Status.SUCCESS:
+            return status
+        self._capture = self._start_capture(self._steps[0])
+        self.feedback_message = f"capturing {self._steps[0].kind} view of candidate {self._steps[0].candidate}"
+        return Status.RUNNING
+
+    def _start_capture(self, step: _ViewStep) -> Any:
+        from bt_insert.perception.view_capture import crop_hole_view
+
+        camera, config = self.context.cell.camera, self.context.config
+        candidate = self.board.candidates[step.candidate]
+
+        def job() -> View:
+            return crop_hole_view(camera.capture(), candidate, step.kind, config)
+
+        return self.context.worker.submit(job)
+
+    def _finish(self) -> Status:
+        from bt_insert.perception.view_capture import peg_views_from_camera, peg_views_from_files
+
+        peg_config = self.context.config.views.peg
+        try:
+            if peg_config.source == "files":
+                assert peg_config.cross_section is not None and peg_config.angled is not None
+                peg = peg_views_from_files(peg_config.cross_section, peg_config.angled)
+            else:
+                if self.context.cell.peg_camera is None:
+                    raise InputError("views.peg.source: 'camera' but the cell has no peg camera")
+                peg = peg_views_from_camera(self.context.cell.peg_camera)
+        except InputError as error:
+            self.feedback_message = str(error)
+            return Status.FAILURE
+        count = len(self.board.candidates)
+        self.board.hole_views = [
+            ViewPair(self._views[(i, "cross")], self._views[(i, "angled")]) for i in range(count)
+        ]
+        self.board.peg_views = peg
+        self.feedback_message = f"views of {count} holes and the peg"
+        return Status.SUCCESS
+
+    def progress(self) -> str:
+        """Feedback while moving."""
+        step = self._steps[0]
+        return f"moving to the {step.kind} view of candidate {step.candidate}"
+
+    def terminate(self, new_status: Status) -> None:
+        """Cancels the move or the capture when preempted."""
+        if new_status == Status.INVALID and self._capture is not None:
+            self._capture.cancel()
+        super().terminate(new_status)

@@ -1,0 +1,251 @@
+"""Candidate holes in the world frame: position, surface normal, size and image angle.
+
+Depth inside a hole is its floor, or missing, so a hole is placed on the plate: a plane is
+fitted (open3d RANSAC) on a ring of pixels around the mask, and the opening's centroid is
+the mean of the mask pixels' rays intersected with that plane.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from bt_insert.cell import RGBDFrame
+from bt_insert.config import DetectionConfig
+from bt_insert.errors import InputError
+from bt_insert.geometry import check_transform
+from bt_insert.perception.backprojection import (
+    BoundingBox,
+    backproject_region,
+    mask_bbox,
+    pixel_rays,
+)
+from bt_insert.perception.planes import Plane, fit_plane
+from bt_insert.perception.segmentation import Segmenter
+from bt_insert.perception.yaw import (
+    image_angle_to_world_yaw,
+    intersect_pixels_with_plane,
+    min_area_rect_theta,
+    rect_extent_px,
+)
+
+logger = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+_RING_GAP_PX = 1
+"""Pixels right at the opening's edge mix plate and hole depth; the ring starts past them."""
+_MIN_RING_POINTS = 12
+
+
+@dataclass(frozen=True)
+class HoleCandidate:
+    """One candidate hole found in the overview.
+
+    Attributes:
+        index: Position in the detection order.
+        mask: (H, W) bool mask of the opening in the overview image.
+        bbox: Tight pixel box of the mask.
+        centroid_world: (3,) centre of the opening on the plate plane, world mm.
+        normal_world: (3,) unit normal of the plate around the hole, pointing up.
+        tilt_deg: Angle between that normal and world +z.
+        area_mm2: Area of the opening on the plate plane.
+        theta_deg: Minimum-area-rectangle angle in the overview image, [0, 90),
+            counter-clockwise on screen (see :mod:`bt_insert.perception.yaw`).
+        long_axis_world_yaw: World yaw (rad) of the hole's canonical x axis, the image
+            direction at ``theta_deg`` mapped through the camera rotation.
+        pixel_count: Pixels in the mask.
+        valid_depth_fraction: Fraction of mask pixels that had depth.
+        extent_mm: (along theta, across) size of the opening in mm.
+        mean_height_mm: Mean world z of the valid points of the mask and its ring, the
+            height the ``z_threshold`` filter compares.
+    """
+
+    index: int
+    mask: NDArray[np.bool_]
+    bbox: BoundingBox
+    centroid_world: FloatArray
+    normal_world: FloatArray
+    tilt_deg: float
+    area_mm2: float
+    theta_deg: float
+    long_axis_world_yaw: float
+    pixel_count: int
+    valid_depth_fraction: float
+    extent_mm: tuple[float, float]
+    mean_height_mm: float
+
+    @property
+    def size_mm(self) -> float:
+        """Largest extent of the opening in mm."""
+        return max(self.extent_mm)
+
+
+def check_frame(frame: RGBDFrame) -> RGBDFrame:
+    """Validates a frame for detection: images, intrinsics and the camera pose.
+
+    Args:
+        frame: The frame.
+
+    Returns:
+        The frame.
+
+    Raises:
+        InputError: On empty depth, mismatched sizes, missing intrinsics or a bad pose.
+    """
+    frame.check()
+    try:
+        check_transform(frame.T_world_camera, "RGBDFrame.T_world_camera")
+    except ValueError as error:
+        raise InputError(str(error)) from None
+    return frame
+
+
+def _ring(region: NDArray[np.bool_], ring_px: int) -> NDArray[np.bool_]:
+    def grow(r: int) -> NDArray[np.bool_]:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        return cv2.dilate(region.astype(np.uint8), kernel).astype(bool)
+
+    return grow(_RING_GAP_PX + ring_px) & ~grow(_RING_GAP_PX)
+
+
+def localise_mask(
+    frame: RGBDFrame, mask: NDArray[np.bool_], config: DetectionConfig, index: int = 0
+) -> HoleCandidate:
+    """Places one mask in the world frame.
+
+    Args:
+        frame: The overview frame (checked by the caller or here).
+        mask: (H, W) bool mask of the opening.
+        config: Detection settings (ring width, RANSAC distance).
+        index: Index to give the candidate.
+
+    Returns:
+        The candidate (not yet filtered by height or area).
+
+    Raises:
+        InputError: If the mask is empty or of the wrong shape, or there is no valid depth in
+            the mask or the ring around it, or too little for the plate plane.
+    """
+    depth = frame.depth_mm
+    if mask.shape != depth.shape:
+        raise InputError(f"mask {index}: shape {mask.shape} differs from depth {depth.shape}")
+    if not np.any(mask):
+        raise InputError(f"mask {index}: empty")
+    intr, T = frame.intrinsics, frame.T_world_camera
+    tight = mask_bbox(mask)
+    h, w = depth.shape
+    # Ring width in pixels from the depth around the mask (mm per pixel = Z / f).
+    probe = tight.grown(4, w, h)
+    around = depth[probe.slices]
+    if not np.any(around):
+        raise InputError(f"mask {index}: no valid depth in the mask or around it")
+    mm_per_px = float(np.median(around[around > 0])) / intr.fx
+    ring_px = max(2, math.ceil(config.ring_width_mm / mm_per_px))
+    box = tight.grown(ring_px + _RING_GAP_PX + 1, w, h)
+    region = mask[box.slices]
+    ring = _ring(region, ring_px)
+    inside = backproject_region(depth, region, box, intr, T)
+    around_points = backproject_region(depth, ring, box, intr, T)
+    heights = np.concatenate([inside.world[:, 2], around_points.world[:, 2]])
+    if len(heights) == 0:
+        raise InputError(f"mask {index}: no valid depth in the mask or in the ring around it")
+    if len(around_points.world) < _MIN_RING_POINTS:
+        raise InputError(
+            f"mask {index}: only {len(around_points.world)} valid plate points in the "
+            f"{config.ring_width_mm} mm ring, need {_MIN_RING_POINTS}"
+        )
+    plane, _ = fit_plane(around_points.world, config.plane_distance_mm, seed=index)
+    plane = plane.facing(np.array([0.0, 0.0, 1.0]))
+    normal = plane.normal
+    rows, cols = np.nonzero(region)
+    uv = np.column_stack([cols + box.x0, rows + box.y0]).astype(float)
+    on_plane = intersect_pixels_with_plane(uv, T, intr, normal, plane.point())
+    centroid = on_plane.mean(axis=0)
+    # Footprint of pixel i on the plane: Z_i^2 / (fx fy |n_c . q_i|), q_i the unit-z ray.
+    n_camera = T[:3, :3].T @ normal
+    q = pixel_rays(uv[:, 0], uv[:, 1], intr)
+    z_camera = (on_plane - T[:3, 3]) @ T[:3, 2]
+    area = float(np.sum(z_camera**2 / (intr.fx * intr.fy * np.abs(q @ n_camera))))
+    theta = min_area_rect_theta(mask[tight.slices])
+    center_px = (float(uv[:, 0].mean()), float(uv[:, 1].mean()))
+    yaw = image_angle_to_world_yaw(theta, T, center_px, intr, float(centroid[2]))
+    along_px, across_px = rect_extent_px(mask[tight.slices], theta)
+    scale = float(np.median(z_camera)) / math.sqrt(intr.fx * intr.fy)
+    return HoleCandidate(
+        index=index,
+        mask=mask,
+        bbox=tight,
+        centroid_world=centroid,
+        normal_world=normal,
+        tilt_deg=math.degrees(math.acos(min(1.0, float(normal[2])))),
+        area_mm2=area,
+        theta_deg=theta,
+        long_axis_world_yaw=yaw,
+        pixel_count=int(len(uv)),
+        valid_depth_fraction=inside.valid_fraction,
+        extent_mm=(along_px * scale, across_px * scale),
+        mean_height_mm=float(np.mean(heights)),
+    )
+
+
+def plane_of(candidate: HoleCandidate) -> Plane:
+    """The plate plane of a candidate (normal up, through its centroid)."""
+    return Plane(candidate.normal_world, -float(candidate.normal_world @ candidate.centroid_world))
+
+
+def detect_holes(
+    frame: RGBDFrame, segmenter: Segmenter, config: DetectionConfig
+) -> list[HoleCandidate]:
+    """Finds and places the candidate holes of an overview frame.
+
+    Masks without valid depth (in them or in the ring around them), too few plate points,
+    a mean height below ``z_threshold_mm`` or an area outside the configured limits are
+    dropped, each with a logged reason.
+
+    Args:
+        frame: The overview RGB-D frame with its camera pose at capture.
+        segmenter: Produces the instance masks.
+        config: Detection settings.
+
+    Returns:
+        The candidates, indexed in order.
+
+    Raises:
+        InputError: If the frame is invalid (empty depth, RGB and depth of different sizes,
+            missing intrinsics, bad pose) or a mask has the wrong shape.
+    """
+    check_frame(frame)
+    candidates: list[HoleCandidate] = []
+    for number, mask in enumerate(segmenter.segment(frame)):
+        if mask.shape != frame.depth_mm.shape:
+            raise InputError(
+                f"segmenter mask {number}: shape {mask.shape} differs from the frame "
+                f"{frame.depth_mm.shape}"
+            )
+        if not np.any(mask):
+            logger.info("mask %d dropped: empty", number)
+            continue
+        try:
+            candidate = localise_mask(frame, mask, config, index=len(candidates))
+        except InputError as error:
+            logger.info("mask %d dropped: %s", number, error)
+            continue
+        if candidate.mean_height_mm < config.z_threshold_mm:
+            logger.info(
+                "mask %d dropped: mean height %.1f mm below z_threshold %.1f mm",
+                number,
+                candidate.mean_height_mm,
+                config.z_threshold_mm,
+            )
+            continue
+        if not config.min_hole_area_mm2 <= candidate.area_mm2 <= config.max_hole_area_mm2:
+            logger.info("mask %d dropped: area %.1f mm2 out of range", number, candidate.area_mm2)
+            continue
+        candidates.append(candidate)
+    return candidates

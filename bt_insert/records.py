@@ -1,0 +1,64 @@
+"""Plain records the behaviours exchange on the blackboard and the runner reports."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class YawHypothesis:
+    """One candidate yaw for inserting the peg into a hole.
+
+    Attributes:
+        rotation_deg: Rotation of the canonical crop (0, 90, 180 or 270).
+        image_angle_deg: Angle in the image, theta + rotation, counter-clockwise on screen.
+        world_yaw: Tool yaw in the world frame that aligns the peg, radians.
+        yes: The scorer's answer for this rotation.
+        probability: Its probability.
+    """
+
+    rotation_deg: int
+    image_angle_deg: float
+    world_yaw: float
+    yes: bool
+    probability: float
+
+
+@dataclass
+class AttemptRecord:
+    """What happened in one insertion attempt.
+
+    Attributes:
+        hole_rank: Rank of the hole in the hole ranking (0 = best).
+        hole_index: Index of the candidate among the detections.
+        yaw_rank: Rank of the yaw hypothesis (0 = best).
+        world_yaw: Commanded tool yaw, radians.
+        target_xyz: Hole position used for the approach, mm.
+        outcome: ``running``, ``inserted`` or the failing step (``approach``, ``contact``,
+            ``spiral``, ``verify``, ``safety``).
+        reason: Human-readable reason of the outcome.
+        contact_height_mm: Height where contact was made, if it was.
+        spiral_radius_mm: Radius reached by the spiral search.
+        spiral_turns: Turns reached by the spiral search.
+        started_s: Clock time when the attempt began.
+        ended_s: Clock time when it ended.
+    """
+
+    hole_rank: int
+    hole_index: int
+    yaw_rank: int
+    world_yaw: float
+    target_xyz: tuple[float, float, float]
+    outcome: str = "running"
+    reason: str = ""
+    contact_height_mm: float | None = None
+    spiral_radius_mm: float | None = None
+    spiral_turns: float | None = None
+    started_s: float = 0.0
+    ended_s: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dictionary of the record."""
+        return asdict(self)

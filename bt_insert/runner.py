@@ -1,0 +1,319 @@
+"""Runs one insertion episode: builds the cell and services, ticks the tree, writes files.
+
+In lockstep simulation every iteration ticks the tree, waits for the worker, then runs
+``cycles_per_tick`` control cycles; on a real cell the control loop runs in its own
+thread and the tree ticks at ``tree.tick_period_s`` of wall time.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import py_trees
+from py_trees.common import Status
+
+from bt_insert import blackboard
+from bt_insert.behaviours.context import Context
+from bt_insert.cell import Cell, build_cell
+from bt_insert.config import Config
+from bt_insert.records import AttemptRecord
+from bt_insert.status import TickLog, render_snapshot, snapshot
+from bt_insert.worker import Worker
+
+
+class Outcome(enum.IntEnum):
+    """Episode outcome; the value is the command line's exit code."""
+
+    INSERTED = 0
+    NOT_INSERTED = 1
+    BAD_INPUT = 2
+    SAFETY_ABORT = 3
+
+
+@dataclass
+class PhaseTimer:
+    """Clock and wall time each behaviour spent between its first RUNNING and its end."""
+
+    clock_now: Callable[[], float]
+    started: dict[str, tuple[float, float]] = field(default_factory=dict)
+    spans: list[dict[str, Any]] = field(default_factory=list)
+    _last: dict[str, Status] = field(default_factory=dict)
+
+    def record(self, tree: py_trees.trees.BehaviourTree) -> None:
+        """Post-tick handler: notes status transitions of leaf behaviours."""
+        for node in tree.root.iterate():
+            if node.children:
+                continue
+            previous = self._last.get(node.name, Status.INVALID)
+            if node.status == previous:
+                continue
+            self._last[node.name] = node.status
+            if node.status == Status.RUNNING or (previous == Status.INVALID and node.status != Status.INVALID):
+                self.started.setdefault(node.name, (self.clock_now(), time.perf_counter()))
+            if node.status in (Status.SUCCESS, Status.FAILURE) and node.name in self.started:
+                clock0, wall0 = self.started.pop(node.name)
+                self.spans.append(
+                    {
+                        "behaviour": node.name,
+                        "status": node.status.value,
+                        "clock_s": round(self.clock_now() - clock0, 4),
+                        "wall_s": round(time.perf_counter() - wall0, 4),
+                    }
+                )
+
+
+@dataclass
+class EpisodeResult:
+    """What one episode did.
+
+    Attributes:
+        outcome: Inserted, not inserted or safety abort.
+        reason: One line explaining the outcome.
+        attempts: Every attempt in order.
+        chosen_hole: Candidate index of the hole the peg went into, if any.
+        ticks: Number of ticks.
+        clock_s: Episode duration on the cell's clock (virtual in simulation).
+        wall_s: Wall-clock duration.
+        files: Written files by role.
+        phases: Time spent per behaviour.
+        ground_truth: Simulator truth (hole names), None on a real cell.
+    """
+
+    outcome: Outcome
+    reason: str
+    attempts: list[AttemptRecord]
+    chosen_hole: int | None
+    ticks: int
+    clock_s: float
+    wall_s: float
+    files: dict[str, Path] = field(default_factory=dict)
+    phases: list[dict[str, Any]] = field(default_factory=list)
+    ground_truth: dict[str, Any] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly summary."""
+        return {
+            "outcome": self.outcome.name.lower(),
+            "exit_code": int(self.outcome),
+            "reason": self.reason,
+            "chosen_hole": self.chosen_hole,
+            "attempts": [a.to_dict() for a in self.attempts],
+            "ticks": self.ticks,
+            "clock_s": round(self.clock_s, 4),
+            "wall_s": round(self.wall_s, 3),
+            "phases": self.phases,
+            "files": {k: str(v) for k, v in self.files.items()},
+            "ground_truth": self.ground_truth,
+        }
+
+
+def _failure_reason(root: py_trees.behaviour.Behaviour, attempts: list[AttemptRecord]) -> str:
+    fault = blackboard.read_value("safety_fault")
+    if fault:
+        return f"safety abort: {fault}"
+    if attempts:
+        tried = "; ".join(
+            f"hole {a.hole_index} yaw {a.yaw_rank + 1}: {a.outcome} ({a.reason})" for a in attempts
+        )
+        return f"not inserted after {len(attempts)} attempts: {tried}"
+    failed = [n for n in root.iterate() if n.status == Status.FAILURE and not n.children]
+    if failed:
+        return f"{failed[-1].name} failed: {failed[-1].feedback_message}"
+    return "tree did not finish"
+
+
+def build_services(config: Config, cell: Cell) -> Context:
+    """Builds the control loop, scorer, segmenter and worker for ``cell``.
+
+    Args:
+        config: Full configuration.
+        cell: The cell.
+
+    Returns:
+        The context to set the tree up with.
+    """
+    from bt_insert.motion.control_loop import ControlLoop
+    from bt_insert.perception.segmentation import build_segmenter
+    from bt_insert.scoring.factory import build_scorer
+
+    loop = ControlLoop(cell, config)
+    return Context(
+        config=config,
+        cell=cell,
+        loop=loop,
+        scorer=build_scorer(config.scoring),
+        segmenter=build_segmenter(config.detection),
+        worker=Worker(config.tree.worker_threads),
+    )
+
+
+def _ground_truth(cell: Cell) -> dict[str, Any] | None:
+    truth = cell.ground_truth
+    if truth is None:
+        return None
+    summary: Callable[[], dict[str, Any]] | None = getattr(truth, "summary", None)
+    return summary() if summary is not None else None
+
+
+def run_tree(
+    root: py_trees.behaviour.Behaviour,
+    context: Context,
+    out_dir: Path,
+    *,
+    render_every: int = 0,
+    on_tick: Callable[[int], None] | None = None,
+) -> EpisodeResult:
+    """Sets up and ticks ``root`` until it finishes; always leaves the robot stopped.
+
+    Args:
+        root: Tree root.
+        context: Run-time services.
+        out_dir: Folder for ``ticks.jsonl``, ``tree.*`` and ``summary.json``.
+        render_every: Also render a snapshot every this many ticks (0: final only).
+        on_tick: Called after every tick with the tick count (tests inject faults here).
+
+    Returns:
+        The episode result.
+    """
+    config, cell, loop = context.config, context.cell, context.loop
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tree = py_trees.trees.BehaviourTree(root)
+    keys = [spec.path for spec in blackboard.KEYS.values()]
+    log = TickLog(out_dir / "ticks.jsonl", cell.clock.now, keys)
+    timer = PhaseTimer(cell.clock.now)
+    tree.add_post_tick_handler(timer.record)
+    tree.add_post_tick_handler(log.record)
+    wall0, clock0 = time.perf_counter(), cell.clock.now()
+    files: dict[str, Path] = {"log": log.path}
+    try:
+        tree.setup(context=context)
+        loop.start()
+        cycles = config.cycles_per_tick
+        while root.status not in (Status.SUCCESS, Status.FAILURE) and tree.count < config.tree.max_ticks:
+            tree.tick()
+            if on_tick is not None:
+                on_tick(tree.count)
+            if render_every and tree.count % render_every == 0:
+                render_snapshot(log.last or {}, out_dir / "snapshots", stem=f"tick_{tree.count:06d}")
+            if root.status in (Status.SUCCESS, Status.FAILURE):
+                break
+            if cell.lockstep:
+                context.worker.drain()
+                loop.step(cycles)
+            else:
+                time.sleep(config.tree.tick_period_s)
+    finally:
+        if root.status == Status.RUNNING:
+            root.stop(Status.INVALID)
+        loop.settle()
+        context.worker.close()
+        loop.close()
+        cell.close()
+    log.record(tree, force=True)
+    log.close()
+    final = snapshot(
+        root, tick=tree.count, time_s=cell.clock.now(), visited=[], blackboard=None
+    )
+    for role, path in render_snapshot(final, out_dir, stem="tree").items():
+        files[f"tree_{role}"] = path
+    attempts: list[AttemptRecord] = list(blackboard.read_value("attempts") or [])
+    inserted = bool(blackboard.read_value("inserted"))
+    if root.status == Status.SUCCESS and inserted:
+        outcome, reason = Outcome.INSERTED, "peg inserted"
+    elif blackboard.read_value("safety_fault") or any(a.outcome == "safety" for a in attempts):
+        outcome, reason = Outcome.SAFETY_ABORT, _failure_reason(root, attempts)
+    elif root.status == Status.SUCCESS:
+        outcome, reason = Outcome.NOT_INSERTED, "dry run finished"
+    else:
+        outcome, reason = Outcome.NOT_INSERTED, _failure_reason(root, attempts)
+    if tree.count >= config.tree.max_ticks and root.status != Status.SUCCESS:
+        reason = f"stopped after tree.max_ticks={config.tree.max_ticks} ticks; {reason}"
+    chosen = next((a.hole_index for a in attempts if a.outcome == "inserted"), None)
+    result = EpisodeResult(
+        outcome=outcome,
+        reason=reason,
+        attempts=attempts,
+        chosen_hole=chosen,
+        ticks=tree.count,
+        clock_s=cell.clock.now() - clock0,
+        wall_s=time.perf_counter() - wall0,
+        files=files,
+        phases=timer.spans,
+        ground_truth=_ground_truth(cell),
+    )
+    summary_path = out_dir / "summary.json"
+    files["summary"] = summary_path
+    summary_path.write_text(json.dumps(result.to_dict(), indent=2), encoding="utf-8")
+    return result
+
+
+def run_episode(
+    config: Config,
+    out_dir: Path,
+    *,
+    tree: str = "insertion",
+    render_every: int = 0,
+    cell: Cell | None = None,
+    on_tick: Callable[[int], None] | None = None,
+) -> EpisodeResult:
+    """Builds everything from ``config`` and runs one episode.
+
+    Args:
+        config: Full configuration.
+        out_dir: Output folder.
+        tree: ``insertion`` or ``perception`` (dry run).
+        render_every: Snapshot render period in ticks (0: final only).
+        cell: A prepared cell (tests); built from the config when None.
+        on_tick: Per-tick hook, see :func:`run_tree`.
+
+    Returns:
+        The episode result.
+    """
+    from bt_insert.trees import insertion, perception_only
+
+    py_trees.blackboard.Blackboard.clear()
+    factory = {"insertion": insertion.create_root, "perception": perception_only.create_root}[tree]
+    cell = cell if cell is not None else build_cell(config)
+    try:
+        context = build_services(config, cell)
+    except BaseException:
+        cell.close()
+        raise
+    return run_tree(factory(config), context, out_dir, render_every=render_every, on_tick=on_tick)
+
+
+def format_summary(result: EpisodeResult) -> str:
+    """Human-readable summary for the terminal.
+
+    Args:
+        result: The episode result.
+
+    Returns:
+        A few lines: outcome, attempts, chosen hole, timings, files.
+    """
+    import math
+
+    lines = [f"result: {result.outcome.name.lower().replace('_', ' ')} ({result.reason})"]
+    names = (result.ground_truth or {}).get("hole_names")
+    for number, attempt in enumerate(result.attempts, start=1):
+        hole = f"hole {attempt.hole_index}"
+        if names is not None and attempt.hole_index < len(names):
+            hole += f" ({names[attempt.hole_index]})"
+        lines.append(
+            f"  attempt {number}: {hole}, yaw #{attempt.yaw_rank + 1} "
+            f"{math.degrees(attempt.world_yaw):.1f} deg -> {attempt.outcome}"
+            + (f": {attempt.reason}" if attempt.reason and attempt.outcome != "inserted" else "")
+        )
+    if result.chosen_hole is not None:
+        lines.append(f"chosen hole: {result.chosen_hole}")
+    lines.append(f"time: {result.clock_s:.2f} s on the cell clock, {result.wall_s:.2f} s wall, {result.ticks} ticks")
+    for role in ("tree_svg", "tree_png", "tree_txt", "log", "summary"):
+        if role in result.files:
+            lines.append(f"{role.replace('_', '.')}: {result.files[role]}")
+    return "\n".join(lines)

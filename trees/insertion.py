@@ -1,0 +1,105 @@
+"""The insertion tree: detect, rank, estimate yaw, then ranked fallbacks over holes and yaws.
+
+::
+
+    Insert (Parallel: succeed when Work succeeds, fail when either fails)
+    ├── Force Guard
+    └── Work (Sequence, memory)
+        ├── Perceive (Sequence, memory): Move To Overview, Detect Holes, Capture Views, Rank Holes
+        └── Try Holes (Selector, memory)             up to N_ID holes, best first
+            └── Hole K (Sequence, memory)
+                ├── Estimate Yaw K
+                └── Try Yaws K (Selector, memory)    up to N_SE2 yaws, best first
+                    └── Attempt K J (Sequence, memory):
+                        Retract, Approach K J, Contact, Spiral, Verify Inserted
+
+Selectors keep memory so a hypothesis that failed is never re-run; every attempt starts
+with a retract to the safe height, so the next hypothesis begins clear of the plate.
+"""
+
+from __future__ import annotations
+
+import py_trees
+
+from bt_insert.behaviours.insertion import Approach, Contact, Retract, Spiral, VerifyInserted
+from bt_insert.behaviours.matching import EstimateYaw, RankHoles
+from bt_insert.behaviours.perception import CaptureViews, DetectHoles, MoveToOverview
+from bt_insert.behaviours.safety import ForceGuard
+from bt_insert.config import Config
+
+
+def create_perceive(name: str = "Perceive") -> py_trees.composites.Sequence:
+    """The perception half shared by the insertion and the perception-only trees.
+
+    Args:
+        name: Name of the sequence.
+
+    Returns:
+        Move to the overview, detect, capture the views, rank the holes.
+    """
+    return py_trees.composites.Sequence(
+        name,
+        memory=True,
+        children=[MoveToOverview(), DetectHoles(), CaptureViews(), RankHoles()],
+    )
+
+
+def create_attempt(hole_rank: int, yaw_rank: int) -> py_trees.composites.Sequence:
+    """One insertion attempt at a hole and yaw hypothesis.
+
+    Args:
+        hole_rank: Rank of the hole (0 = best).
+        yaw_rank: Rank of the yaw (0 = best).
+
+    Returns:
+        Retract, approach, contact, spiral, verify.
+    """
+    suffix = f"{hole_rank + 1} {yaw_rank + 1}"
+    return py_trees.composites.Sequence(
+        f"Attempt {suffix}",
+        memory=True,
+        children=[
+            Retract(f"Retract {suffix}"),
+            Approach(hole_rank, yaw_rank),
+            Contact(f"Contact {suffix}"),
+            Spiral(f"Spiral {suffix}"),
+            VerifyInserted(f"Verify Inserted {suffix}"),
+        ],
+    )
+
+
+def create_root(config: Config) -> py_trees.behaviour.Behaviour:
+    """Builds the insertion tree for ``config.insertion.n_id`` holes and ``n_se2`` yaws.
+
+    Args:
+        config: Full configuration.
+
+    Returns:
+        The root behaviour; set it up with ``setup(context=Context(...))``.
+    """
+    insertion = config.insertion
+    holes = []
+    for hole_rank in range(insertion.n_id):
+        yaws = py_trees.composites.Selector(
+            f"Try Yaws {hole_rank + 1}",
+            memory=True,
+            children=[create_attempt(hole_rank, yaw_rank) for yaw_rank in range(insertion.n_se2)],
+        )
+        holes.append(
+            py_trees.composites.Sequence(
+                f"Hole {hole_rank + 1}", memory=True, children=[EstimateYaw(hole_rank), yaws]
+            )
+        )
+    work = py_trees.composites.Sequence(
+        "Work",
+        memory=True,
+        children=[
+            create_perceive(),
+            py_trees.composites.Selector("Try Holes", memory=True, children=holes),
+        ],
+    )
+    return py_trees.composites.Parallel(
+        "Insert",
+        policy=py_trees.common.ParallelPolicy.SuccessOnSelected(children=[work], synchronise=False),
+        children=[ForceGuard(), work],
+    )
