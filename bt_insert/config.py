@@ -66,6 +66,9 @@ class ViewsConfig(Section):
     """Per-candidate views: top-down cross-section and an angled view."""
 
     angled_view_deg: float = Field(30.0, ge=0, lt=90)
+    angled_azimuth_deg: float = Field(
+        -90.0, description="World yaw of the direction from the hole to the angled camera"
+    )
     view_distance_mm: float = Field(150.0, gt=0, description="Camera distance for hole close-ups")
     crop_size_px: int = Field(256, ge=16)
     crop_margin_mm: float = Field(6.0, ge=0, description="Margin around the hole in a crop")
@@ -96,11 +99,27 @@ class RemoteConfig(Section):
     top_logprobs: int = Field(20, ge=2)
 
 
+class GeometricConfig(Section):
+    """The weight-free default scorer: peg cross-section fitted into the hole opening."""
+
+    grid_mm: float = Field(0.2, gt=0, description="Cell size both cross views are resampled to")
+    yes_threshold: float = Field(0.75, gt=0, lt=1, description="Fit score where Yes and No are even")
+    temperature: float = Field(0.05, gt=0, description="Width of the fit-score logistic")
+    peg_mirror: Literal["horizontal", "vertical", "none"] = Field(
+        "horizontal", description="Mirror of the peg view (seen from below) relative to the hole's"
+    )
+    max_rotation_error_deg: float = Field(15.0, ge=0, description="Misalignment searched per yaw rotation")
+    collision_tolerance_mm: float = Field(0.3, ge=0, description="Peg overlap this thin is not a collision")
+
+
 class ScoringConfig(Section):
     """Peg-hole matching and yaw ranking."""
 
-    scorer: Literal["default", "vlm", "remote"] = "default"
+    scorer: Literal["default", "vlm", "remote", "feature", "name"] = Field(
+        "default", description="default = geometric (no weights); feature and name are paper baselines"
+    )
     variant: Literal["two", "cross", "angled", "three"] = "two"
+    geometric: GeometricConfig = GeometricConfig()
     vlm: VLMConfig = VLMConfig()
     remote: RemoteConfig = RemoteConfig()
 
@@ -112,10 +131,10 @@ class SpiralConfig(Section):
     turns: float = Field(10.0, gt=0)
     tangential_speed_mm_s: float = Field(4.0, gt=0)
     pause_drop_mm: float = Field(
-        0.5, gt=0, description="Drop below the contact height that pauses the spiral (peg falling in)"
+        0.2, gt=0, description="Drop below the contact height that pauses the spiral (peg falling in)"
     )
     stuck_timeout_s: float = Field(
-        1.0, gt=0, description="Paused this long without inserting fails"
+        1.0, gt=0, description="Paused this long without sinking further fails"
     )
 
 
@@ -247,16 +266,16 @@ class RobotDriverConfig(Section):
     """MELFA real-time external control (Mxt) over UDP."""
 
     driver: Literal["melfa"] = "melfa"
-    address: str = Field("192.168.0.20", description="Robot controller IP address")
-    port: int = Field(10000, ge=1, le=65535, description="Controller real-time control port")
-    pc_address: str = Field("192.168.0.2", description="This PC's IP, opened by the robot program")
-    local_port: int = Field(0, ge=0, le=65535, description="UDP port bound here; 0 = any free port")
-    controller: Literal["R", "D", "Q"] = Field("D", description="R/D: 3.5 ms cycle, Q: 7.1 ms")
-    max_step_mm: float = Field(1.0, gt=0, description="Largest setpoint translation per cycle")
-    max_step_deg: float = Field(0.5, gt=0, description="Largest setpoint rotation per cycle")
-    timeout_periods: int = Field(2, ge=1, description="Cycles without a reply before a fault")
-    connect_timeout_s: float = Field(2.0, gt=0, description="Wait for the handshake reply")
-    filter_ms: int = Field(10, ge=0, description="Mxt filter time constant in the robot program")
+    address: str = Field(default="192.168.0.20", description="Robot controller IP address")
+    port: int = Field(default=10000, ge=1, le=65535, description="Controller's Mxt UDP port")
+    pc_address: str = Field(default="192.168.0.2", description="This PC's IP (ENET:...)")
+    local_port: int = Field(default=0, ge=0, le=65535, description="UDP port here; 0 = any")
+    controller: Literal["R", "D", "Q"] = Field(default="D", description="R/D 3.5 ms, Q 7.1 ms")
+    max_step_mm: float = Field(default=1.0, gt=0, description="Largest translation per cycle")
+    max_step_deg: float = Field(default=0.5, gt=0, description="Largest rotation per cycle")
+    timeout_periods: int = Field(default=2, ge=1, description="Cycles without reply -> fault")
+    connect_timeout_s: float = Field(default=2.0, gt=0, description="Wait for the handshake")
+    filter_ms: int = Field(default=10, ge=0, description="Mxt filter time constant")
     T_world_base: list[list[float]] = Field(default_factory=_identity)
 
     @field_validator("address", "pc_address")
@@ -288,12 +307,12 @@ class CameraDriverConfig(Section):
     """Intel RealSense wrist camera (pyrealsense2, the ``realsense`` extra)."""
 
     driver: Literal["realsense"] = "realsense"
-    serial: str | None = Field(None, description="Device serial number; None = the only device")
-    width: int = Field(1280, gt=0)
-    height: int = Field(720, gt=0)
-    fps: int = Field(30, gt=0)
-    frame_timeout_s: float = Field(2.0, gt=0, description="Wait for one frame set")
-    warmup_frames: int = Field(30, ge=0, description="Frames dropped after start (auto exposure)")
+    serial: str | None = Field(default=None, description="Serial; None = the only device")
+    width: int = Field(default=1280, gt=0)
+    height: int = Field(default=720, gt=0)
+    fps: int = Field(default=30, gt=0)
+    frame_timeout_s: float = Field(default=2.0, gt=0, description="Wait for one frame set")
+    warmup_frames: int = Field(default=30, ge=0, description="Dropped at start (exposure)")
 
 
 class CellConfig(Section):
@@ -341,6 +360,11 @@ class SimConfig(Section):
     force_noise_n: float = Field(0.01, ge=0)
     peg_grasp_offset_mm: tuple[float, float] = (0.0, 0.0)
     peg_grasp_yaw_deg: float = 0.0
+    lateral_stiffness_n_per_mm: float = Field(5.0, gt=0, description="Wrist compliance in x and y")
+    yaw_stiffness_nm_per_rad: float = Field(0.5, gt=0, description="Wrist compliance about the tool axis")
+    capture_yaw_deg: float = Field(5.0, ge=0, description="Largest yaw error the compliance corrects")
+    robot_max_step_mm: float = Field(10.0, gt=0, description="Largest setpoint jump per cycle")
+    record_trajectory: int = Field(0, ge=0, description="Applied setpoints kept for tests (0 = none)")
 
 
 class TreeConfig(Section):

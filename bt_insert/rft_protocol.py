@@ -15,6 +15,11 @@ Wire format (1 Mbit/s, 11-bit identifiers, 8-byte frames):
 
 The sensor is idle at power-up and streams after ``0x0B``; while streaming it only accepts stop
 and bias. Stop and bias are not acknowledged.
+
+Responses carry no sequence number. A first frame followed by a second frame is accepted as
+one response; a lost or early frame costs the response it hit, except that a first frame whose
+own second frame is missing pairs with the next response's second frame when that one arrives
+first (two faults in neighbouring responses): no check on ids alone can catch that.
 """
 
 from __future__ import annotations
@@ -24,7 +29,9 @@ import math
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
+from bt_insert.cell import AXES
 from bt_insert.errors import InputError
 
 FRAME_LENGTH = 8
@@ -57,7 +64,6 @@ _RATE_BY_CODE = {code: hz for hz, code in RATE_CODES.items()} | {0: 200}
 
 OVERLOAD_BITS = (0x20, 0x10, 0x08, 0x04, 0x02, 0x01)
 """Overload bit of each axis, in the order Fx Fy Fz Tx Ty Tz."""
-AXIS_NAMES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 
 INT16_MIN = -32768
 INT16_MAX = 32767
@@ -133,7 +139,7 @@ def rate_from_code(code: int) -> int | None:
 
 def overload_axes(bits: int) -> tuple[str, ...]:
     """Names of the axes whose overload bit is set in ``bits``."""
-    return tuple(name for name, bit in zip(AXIS_NAMES, OVERLOAD_BITS, strict=True) if bits & bit)
+    return tuple(name for name, bit in zip(AXES, OVERLOAD_BITS, strict=True) if bits & bit)
 
 
 def overload_bits(axes: Sequence[str]) -> int:
@@ -144,9 +150,9 @@ def overload_bits(axes: Sequence[str]) -> int:
     """
     bits = 0
     for name in axes:
-        if name not in AXIS_NAMES:
-            raise InputError(f"unknown axis {name!r}; axes are {', '.join(AXIS_NAMES)}")
-        bits |= OVERLOAD_BITS[AXIS_NAMES.index(name)]
+        if name not in AXES:
+            raise InputError(f"unknown axis {name!r}; axes are {', '.join(AXES)}")
+        bits |= OVERLOAD_BITS[AXES.index(name)]
     return bits
 
 
@@ -191,13 +197,13 @@ def quantise(values: Sequence[float], scale: ScaleFactors) -> tuple[tuple[int, .
     Raises:
         InputError: If ``values`` does not have six finite entries.
     """
-    if len(values) != len(AXIS_NAMES):
+    if len(values) != len(AXES):
         raise InputError(f"a wrench has 6 components, got {len(values)}")
     raw: list[int] = []
     bits = 0
     for axis, value in enumerate(values):
         if not math.isfinite(value):
-            raise InputError(f"wrench component {AXIS_NAMES[axis]} is not finite: {value}")
+            raise InputError(f"wrench component {AXES[axis]} is not finite: {value}")
         count = round(value * scale.divider(axis))
         if count > INT16_MAX or count < INT16_MIN:
             count = INT16_MAX if count > INT16_MAX else INT16_MIN
@@ -230,9 +236,8 @@ def split_response(response: bytes) -> tuple[bytes, bytes]:
     return response[:FRAME_LENGTH], response[FRAME_LENGTH:RESPONSE_LENGTH]
 
 
-@dataclass(frozen=True)
-class DataSample:
-    """A decoded data response.
+class DataSample(NamedTuple):
+    """A decoded data response (a named tuple: decoding runs for every sample).
 
     Attributes:
         echo: ``CMD_READ_ONCE`` or ``CMD_START``.
@@ -245,8 +250,7 @@ class DataSample:
     overload: int
 
 
-@dataclass(frozen=True)
-class RateReply:
+class RateReply(NamedTuple):
     """A decoded set-rate response.
 
     Attributes:

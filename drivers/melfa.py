@@ -73,7 +73,9 @@ class LinkStats:
     wrong_counter: int = 0
 
 
-def unwrap_angles(xyzabc: NDArray[np.float64], reference: NDArray[np.float64]) -> NDArray[np.float64]:
+def unwrap_angles(
+    xyzabc: NDArray[np.float64], reference: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Picks the 2*pi equivalents of ``a`` and ``c`` closest to a reference pose.
 
     The controller filters commanded pose components numerically, so a tool-down ``a``
@@ -160,39 +162,36 @@ class MelfaRobot:
     def connect(self) -> None:
         """Opens the UDP socket and performs the null-command handshake.
 
+        A new handshake clears an earlier fault.
+
         Raises:
             DeviceError: If the socket cannot be opened or the controller does not answer
                 within ``connect_timeout_s``.
         """
         if self._sock is not None:
             return
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             sock.bind(("", self._config.local_port))
             sock.connect((self._config.address, self._config.port))
         except OSError as error:
+            sock.close()
             raise DeviceError(f"MELFA {self.endpoint}: cannot open UDP socket: {error}") from None
         self._sock = sock
-        # The counter only advances on an answered exchange, so a retried null command
-        # keeps its counter and a slow first answer is still accepted.
-        deadline = time.monotonic() + self._config.connect_timeout_s
-        reply = None
-        while reply is None and time.monotonic() < deadline:
-            self._send(null_command(self._counter, MONITORS))
-            reply = self._await_reply(self._counter, min(self._cycle_deadline(), deadline))
-        if reply is None:
+        self._fault = None
+        self._consecutive_misses = 0
+        try:
+            reply = self._handshake()
+        except BaseException:
             self._close_socket()
-            raise DeviceError(
-                f"MELFA {self.endpoint}: no answer to the null command within "
-                f"{self._config.connect_timeout_s} s; is the robot program running Mxt "
-                f"with ENET:{self._config.pc_address} (`bt-insert cell melfa-program`)?"
-            )
+            raise
         pose = reply.monitor_pose(DataType.POSE)
         if pose is None:
             self._close_socket()
             raise DeviceError(f"MELFA {self.endpoint}: handshake reply carries no pose")
         self._absorb(reply)
-        self._last_sent = np.array(pose.xyzabc, dtype=float)
+        with self._lock:
+            self._last_sent = np.array(pose.xyzabc, dtype=float)
         self._counter += 1
 
     def read_pose(self) -> NDArray[np.float64]:
@@ -297,6 +296,21 @@ class MelfaRobot:
     def __exit__(self, *exc_info: object) -> None:
         self.close()
 
+    def _handshake(self) -> MxtPacket:
+        # Retried null commands keep their counter, so a slow answer to an earlier try
+        # is still accepted.
+        deadline = time.monotonic() + self._config.connect_timeout_s
+        while time.monotonic() < deadline:
+            self._send(null_command(self._counter, MONITORS))
+            reply = self._await_reply(self._counter, min(self._cycle_deadline(), deadline))
+            if reply is not None:
+                return reply
+        raise DeviceError(
+            f"MELFA {self.endpoint}: no answer to the null command within "
+            f"{self._config.connect_timeout_s} s; is the robot program running Mxt "
+            f"with ENET:{self._config.pc_address} (`bt-insert cell melfa-program`)?"
+        )
+
     def _cycle_deadline(self) -> float:
         return time.monotonic() + self._cycle
 
@@ -311,6 +325,10 @@ class MelfaRobot:
             sock.close()
 
     def _check_step(self, target: NDArray[np.float64]) -> None:
+        if not np.all(np.isfinite(target)):
+            raise DeviceError(
+                f"MELFA setpoint refused: not a finite pose ({target.tolist()}); nothing was sent"
+            )
         distance, angle = setpoint_step(self._last_sent, target)
         if distance > self._config.max_step_mm:
             raise DeviceError(

@@ -137,6 +137,10 @@ class RFTSensor:
         self._pending: _PendingReply | None = None
         self._reported_faults: set[rft.FrameFault] = set()
         self._streaming = False
+        # Whether a reply proved the sensor idle since the driver last started it. A sensor
+        # left streaming by an earlier process ignores idle-only commands, so until then they
+        # are preceded by a stop.
+        self._idle_confirmed = False
         self._closed = False
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
@@ -158,6 +162,11 @@ class RFTSensor:
     ) -> RFTSensor:
         """Opens the configured bus, filtered to the sensor's data ids, and wraps it.
 
+        The virtual interface is opened without filters: python-can filters it in software,
+        and a non-blocking ``recv`` then returns None at the first filtered frame even when
+        wanted frames follow (python-can 4.6 ``BusABC.recv``), which would cut
+        :meth:`poll` short. The driver rejects foreign ids itself anyway.
+
         Args:
             cfg: The ``cell.ft`` configuration section.
             clock: Time source.
@@ -171,9 +180,11 @@ class RFTSensor:
         Raises:
             DeviceError: If the bus cannot be opened.
         """
-        filters: list[can.typechecking.CanFilter] = [
-            {"can_id": can_id, "can_mask": 0x7FF, "extended": False} for can_id in cfg.data_ids
-        ]
+        filters: list[can.typechecking.CanFilter] | None = None
+        if cfg.interface != "virtual":
+            filters = [
+                {"can_id": can_id, "can_mask": 0x7FF, "extended": False} for can_id in cfg.data_ids
+            ]
         try:
             bus = can.Bus(
                 interface=cfg.interface,
@@ -293,6 +304,7 @@ class RFTSensor:
             self.stop_streaming()
             self._transact(rft.encode_command(rft.CMD_START), rft.CMD_START)
             self._streaming = True
+            self._idle_confirmed = False
 
     def stop_streaming(self) -> None:
         """Stops continuous output.
@@ -304,12 +316,12 @@ class RFTSensor:
             DeviceError: If the sensor does not confirm that it is idle.
         """
         with self._command_lock:
-            self._send(rft.encode_command(rft.CMD_STOP))
             self._streaming = False
+            self._idle_confirmed = False
             self.set_rate(self._rate_hz)
 
     def set_rate(self, hz: int) -> None:
-        """Sets the output rate; only while idle.
+        """Sets the output rate; only while idle (a stop goes first, as for :meth:`read_once`).
 
         Args:
             hz: One of 10, 20, 50, 100, 200, 333, 500, 1000.
@@ -320,7 +332,7 @@ class RFTSensor:
         """
         payload = rft.set_rate_command(hz)
         with self._command_lock:
-            self._require_idle("set output rate")
+            self._prepare_idle_command("set output rate")
             reply = self._transact(payload, rft.CMD_SET_RATE)
             if not isinstance(reply, rft.RateReply) or not reply.ok:
                 error = reply.error if isinstance(reply, rft.RateReply) else -1
@@ -329,9 +341,13 @@ class RFTSensor:
                     f"(command 0x{rft.CMD_SET_RATE:02X}, error code {error})"
                 )
             self._rate_hz = hz
+            self._idle_confirmed = True
 
     def read_once(self) -> Wrench:
         """Reads one sample while idle.
+
+        Until a reply has shown the sensor idle, a stop goes first: a sensor left streaming
+        (by an earlier process, say) ignores this command otherwise.
 
         Returns:
             The sample (also published as :meth:`latest` and in :attr:`history`).
@@ -340,8 +356,9 @@ class RFTSensor:
             DeviceError: While streaming, or if no sample answers the command.
         """
         with self._command_lock:
-            self._require_idle("read once")
+            self._prepare_idle_command("read once")
             reply = self._transact(rft.encode_command(rft.CMD_READ_ONCE), rft.CMD_READ_ONCE)
+            self._idle_confirmed = True
         assert isinstance(reply, Wrench)
         return reply
 
@@ -360,7 +377,7 @@ class RFTSensor:
             return deque(self._history, maxlen=self._history.maxlen)
 
     def poll(self) -> int:
-        """Decodes every frame already received, without blocking.
+        """Decodes every frame already received, without blocking; nothing once closed.
 
         Returns:
             The number of frames processed.
@@ -368,6 +385,8 @@ class RFTSensor:
         Raises:
             DeviceError: If the bus itself fails (malformed frames are only counted).
         """
+        if self._closed:
+            return 0
         count = 0
         while True:
             try:
@@ -380,16 +399,21 @@ class RFTSensor:
             count += 1
 
     def _receive_loop(self) -> None:
+        failing = False
         while not self._closing.is_set():
             try:
                 message = self._bus.recv(timeout=_RECV_TIMEOUT_S)
                 if message is not None:
                     self._handle(message)
                     self.poll()
+                failing = False
             except (can.CanError, DeviceError) as error:
                 if self._closing.is_set():
                     return
-                LOG.warning("RFT sensor: CAN receive failed, retrying: %s", error)
+                # Warn when the bus starts failing, not on every retry.
+                level = logging.DEBUG if failing else logging.WARNING
+                LOG.log(level, "RFT sensor: CAN receive failed, retrying: %s", error)
+                failing = True
                 self._closing.wait(_RECV_TIMEOUT_S)
             except Exception:
                 # A decoding bug must not end reception silently; the data turns stale and
@@ -433,12 +457,11 @@ class RFTSensor:
     def _publish(self, sample: rft.DataSample) -> Wrench:
         now = self._clock.now()
         values = sample.values
-        wrench = Wrench(
-            force=np.array(values[:3]),
-            torque=np.array(values[3:]),
-            timestamp=now,
-            overload=rft.overload_axes(sample.overload),
-        )
+        force, torque = np.array(values[:3]), np.array(values[3:])
+        # Samples are shared with every reader and the history: nobody may edit one in place.
+        force.flags.writeable = False
+        torque.flags.writeable = False
+        wrench = Wrench(force, torque, now, rft.overload_axes(sample.overload))
         self._counters.samples += 1
         self._history.append(wrench)
         self._latest = wrench
@@ -466,12 +489,14 @@ class RFTSensor:
 
     # -- sending ----------------------------------------------------------------------------
 
-    def _require_idle(self, what: str) -> None:
+    def _prepare_idle_command(self, what: str) -> None:
         if self._streaming:
             raise DeviceError(
                 f"RFT sensor on CAN id 0x{self.host_id:03X}: {what} is only accepted while idle; "
                 "call stop_streaming() first"
             )
+        if not self._idle_confirmed:
+            self._send(rft.encode_command(rft.CMD_STOP))
 
     def _send(self, payload: bytes) -> None:
         if self._closed and payload[0] != rft.CMD_STOP:

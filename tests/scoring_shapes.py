@@ -43,27 +43,44 @@ def _stadium(width: float, height: float, segments: int = 24) -> NDArray[np.floa
 # name -> (outline, solid features inside the outline); mm, x right, y down on screen.
 CONNECTORS: dict[str, tuple[NDArray[np.float64], list[NDArray[np.float64]]]] = {
     "hdmi": (
-        np.array([[-7.0, -2.275], [7.0, -2.275], [7.0, 0.725], [5.0, 2.275], [-5.0, 2.275], [-7.0, 0.725]]),
+        np.array(
+            [
+                [-7.0, -2.275],
+                [7.0, -2.275],
+                [7.0, 0.725],
+                [5.0, 2.275],
+                [-5.0, 2.275],
+                [-7.0, 0.725],
+            ]
+        ),
         [],
     ),
     "usb_a": (_rect(-6.25, -2.85, 6.25, 2.85), [_rect(-5.6, -2.0, 5.6, 0.0)]),
     "usb_c": (_stadium(8.34, 2.56), []),
     "rj45": (
         np.array(
-            [[-6, -3.4], [6, -3.4], [6, 3.4], [2, 3.4], [2, 4.9], [-2, 4.9], [-2, 3.4], [-6, 3.4]], dtype=float
+            [[-6, -3.4], [6, -3.4], [6, 3.4], [2, 3.4], [2, 4.9], [-2, 4.9], [-2, 3.4], [-6, 3.4]],
+            dtype=float,
         ),
         [],
     ),
     "dc": (_circle(6.3), [_circle(2.0)]),
     "notched": (
-        np.array([[-3.0, -5.0], [5.0, -5.0], [5.0, 5.0], [-5.0, 5.0], [-5.0, -3.0], [-3.0, -3.0]], dtype=float),
+        np.array(
+            [[-3.0, -4.0], [6.0, -4.0], [6.0, 4.0], [-6.0, 4.0], [-6.0, -1.0], [-3.0, -1.0]],
+            dtype=float,
+        ),
         [],
     ),
 }
 
 
 def _to_pixels(
-    poly: NDArray[np.float64], angle_deg: float, mirror: bool, mm_per_px: float, centre_px: tuple[float, float]
+    poly: NDArray[np.float64],
+    angle_deg: float,
+    mirror: bool,
+    mm_per_px: float,
+    centre_px: tuple[float, float],
 ) -> NDArray[np.int32]:
     a = math.radians(angle_deg)
     # Counter-clockwise on screen (y down) is a negative mathematical angle.
@@ -112,7 +129,7 @@ def hole_view(
     depth = np.full((size_px, size_px), PLATE_DEPTH_MM, np.float32)
     shapes = [(name, centre)]
     if neighbour is not None:
-        shapes.append((neighbour, (size_px * 1.02, size_px / 2)))
+        shapes.append((neighbour, (size_px * 1.12, size_px / 2)))
     for shape, at in shapes:
         outline, solids = CONNECTORS[shape]
         _fill(image, _to_pixels(outline, angle_deg, False, mm_per_px, at), (40, 40, 40))
@@ -181,7 +198,11 @@ def pair(cross: View, seed: int = 0) -> ViewPair:
 
 def rotated(view: View, quarter_turns: int) -> View:
     """The view rotated by ``quarter_turns`` x 90 degrees counter-clockwise on screen."""
-    depth = None if view.depth_mm is None else np.ascontiguousarray(np.rot90(view.depth_mm, quarter_turns))
+    depth = (
+        None
+        if view.depth_mm is None
+        else np.ascontiguousarray(np.rot90(view.depth_mm, quarter_turns))
+    )
     mask = None if view.mask is None else np.ascontiguousarray(np.rot90(view.mask, quarter_turns))
     return View(
         image=np.ascontiguousarray(np.rot90(view.image, quarter_turns)),

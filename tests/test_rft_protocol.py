@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bt_insert import rft_protocol as rft
+from bt_insert.cell import AXES
 from bt_insert.errors import InputError
 
 FAMILIES = [
@@ -88,7 +89,7 @@ def test_overload_bit_of_each_axis() -> None:
     for axis, bit in expected.items():
         assert rft.overload_axes(bit) == (axis,)
         assert rft.overload_bits([axis]) == bit
-    assert rft.overload_axes(0x3F) == rft.AXIS_NAMES
+    assert rft.overload_axes(0x3F) == AXES
     assert rft.overload_axes(0xC0) == ()
     with pytest.raises(InputError, match="unknown axis 'Fw'"):
         rft.overload_bits(["Fw"])

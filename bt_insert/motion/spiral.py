@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -50,12 +51,12 @@ class ArchimedeanSpiral:
         """
         return cls(config.max_radius_mm, config.turns)
 
-    @property
+    @cached_property
     def pitch_mm(self) -> float:
         """Radial distance between successive turns, mm."""
         return self.max_radius_mm / self.turns
 
-    @property
+    @cached_property
     def b(self) -> float:
         """Gain of ``r = b * theta``, mm per radian."""
         return self.pitch_mm / (2.0 * math.pi)
@@ -65,7 +66,7 @@ class ArchimedeanSpiral:
         """Polar angle at the end of the spiral, rad."""
         return 2.0 * math.pi * self.turns
 
-    @property
+    @cached_property
     def length_mm(self) -> float:
         """Arc length of the whole spiral, mm."""
         return self.arc_length(self.max_theta)

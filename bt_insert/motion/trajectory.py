@@ -22,10 +22,13 @@ import ruckig
 from numpy.typing import ArrayLike
 
 from bt_insert.config import MotionConfig
-from bt_insert.geometry import FloatArray, make_transform, rotation_from_vector, rotation_vector, skew
-
-AXIS_NAMES = ("x", "y", "z", "rx", "ry", "rz")
-"""Names of the six generator axes, in order."""
+from bt_insert.errors import BtInsertError
+from bt_insert.geometry import (
+    FloatArray,
+    rotation_from_vector,
+    rotation_vector,
+    skew,
+)
 
 _SCALE_FLOOR = 0.02
 """Smallest per-axis share of a limit, so an axis that should not move can still brake."""
@@ -77,6 +80,10 @@ class MotionState:
         )
 
 
+class TrajectoryError(BtInsertError, RuntimeError):
+    """ruckig could not compute the next cycle of a trajectory."""
+
+
 def direction_scales(direction: ArrayLike, floor: float = _SCALE_FLOOR) -> FloatArray:
     """Per-axis shares of a vector limit such that the vector's norm stays within it.
 
@@ -97,6 +104,15 @@ def direction_scales(direction: ArrayLike, floor: float = _SCALE_FLOOR) -> Float
         return np.full(3, 1.0 / math.sqrt(3.0))
     shares = np.maximum(d / norm, floor)
     return shares / float(np.linalg.norm(shares))
+
+
+def _widened(shares: FloatArray, velocity: FloatArray) -> FloatArray:
+    """Shares at least as large as the direction cosines of ``velocity``, renormalised."""
+    speed = float(np.linalg.norm(velocity))
+    if speed < 1e-9:
+        return shares / float(np.linalg.norm(shares))
+    combined = np.maximum(shares, np.abs(velocity) / speed)
+    return combined / float(np.linalg.norm(combined))
 
 
 def _left_jacobian(rotvec: FloatArray) -> FloatArray:
@@ -127,12 +143,19 @@ class CartesianGenerator:
         self._input = ruckig.InputParameter(6)
         self._output = ruckig.OutputParameter(6)
         self._R0 = np.eye(3)
+        self._sync_fallbacks = 0
+        self._mode: tuple[frozenset[int], frozenset[int], ruckig.Synchronization] | None = None
         self.set_scales(np.full(3, 1.0 / math.sqrt(3.0)), np.full(3, 1.0 / math.sqrt(3.0)))
 
     @property
     def cycle_time(self) -> float:
         """Control cycle in seconds."""
         return self._cycle_time
+
+    @property
+    def sync_fallbacks(self) -> int:
+        """Cycles in which ruckig's synchronisation failed and the axes ran unsynchronised."""
+        return self._sync_fallbacks
 
     @property
     def reference_rotation(self) -> FloatArray:
@@ -154,13 +177,18 @@ class CartesianGenerator:
     def set_scales(self, linear: ArrayLike, angular: ArrayLike) -> None:
         """Sets the per-axis shares of the linear and angular limits.
 
+        The shares are widened along the current velocity (and renormalised), so a
+        generator taking over a moving tool can brake it on every axis: an axis that is
+        moving fast with a tiny share would need seconds and a long detour to stop.
+
         Args:
             linear: Shares of x, y, z (see :func:`direction_scales`).
             angular: Shares of rx, ry, rz.
         """
         m = self._motion
-        lin = np.asarray(linear, dtype=float).reshape(3)
-        ang = np.asarray(angular, dtype=float).reshape(3)
+        velocity = self.velocity
+        lin = _widened(np.asarray(linear, dtype=float).reshape(3), velocity[:3])
+        ang = _widened(np.asarray(angular, dtype=float).reshape(3), velocity[3:])
         self._input.max_velocity = [
             *(lin * m.max_velocity_mm_s).tolist(),
             *(ang * m.max_angular_velocity_rad_s).tolist(),
@@ -220,7 +248,8 @@ class CartesianGenerator:
             True when the target is reached (ruckig ``Finished``).
 
         Raises:
-            ruckig.RuckigError: If the input is invalid (non-finite target, ...).
+            TrajectoryError: If ruckig fails on the input (non-finite target, ...), also
+                without synchronisation.
         """
         inp = self._input
         inp.target_position = np.asarray(target_position, dtype=float).reshape(6).tolist()
@@ -230,31 +259,69 @@ class CartesianGenerator:
             else np.asarray(target_velocity, dtype=float).reshape(6).tolist()
         )
         inp.target_acceleration = [0.0] * 6
-        velocity_set = set(velocity_axes)
-        independent_set = set(independent_axes)
-        if velocity_set and len(velocity_set) < 6:
+        mode = (frozenset(velocity_axes), frozenset(independent_axes), synchronization)
+        if mode != self._mode:
+            # Interfaces rarely change between cycles; setting them costs as much as ruckig.
+            self._apply_mode(*mode)
+        inp.minimum_duration = minimum_duration
+        try:
+            result = self._update_once()
+        except TrajectoryError:
+            if synchronization == ruckig.Synchronization.No and not mode[1]:
+                raise
+            # ruckig's synchronisation step fails on rare, valid inputs (pantor/ruckig#24,
+            # #96, #129); for one cycle every axis then moves on its own, which stays
+            # inside the limits.
+            self._sync_fallbacks += 1
+            self._mode = None
+            inp.per_dof_synchronization = None
+            inp.synchronization = ruckig.Synchronization.No
+            inp.minimum_duration = None
+            result = self._update_once()
+        self._output.pass_to_input(inp)
+        return bool(result == ruckig.Result.Finished)
+
+    def _update_once(self) -> ruckig.Result:
+        try:
+            return self._otg.update(self._input, self._output)
+        except ruckig.RuckigError as error:
+            raise TrajectoryError(f"ruckig: {str(error).strip()}") from None
+        except ValueError as error:
+            # The binding raises ValueError for result codes its enum lacks (e.g. -101,
+            # trajectory duration out of range).
+            raise TrajectoryError(f"ruckig: {error}") from None
+
+    def _apply_mode(
+        self,
+        velocity_axes: frozenset[int],
+        independent_axes: frozenset[int],
+        synchronization: ruckig.Synchronization,
+    ) -> None:
+        inp = self._input
+        if velocity_axes and len(velocity_axes) < 6:
             inp.per_dof_control_interface = [
-                ruckig.ControlInterface.Velocity if k in velocity_set else ruckig.ControlInterface.Position
+                ruckig.ControlInterface.Velocity
+                if k in velocity_axes
+                else ruckig.ControlInterface.Position
                 for k in range(6)
             ]
             inp.control_interface = ruckig.ControlInterface.Position
         else:
             inp.per_dof_control_interface = None
             inp.control_interface = (
-                ruckig.ControlInterface.Velocity if velocity_set else ruckig.ControlInterface.Position
+                ruckig.ControlInterface.Velocity
+                if velocity_axes
+                else ruckig.ControlInterface.Position
             )
-        if independent_set:
+        if independent_axes:
             inp.per_dof_synchronization = [
-                ruckig.Synchronization.No if k in independent_set else synchronization
+                ruckig.Synchronization.No if k in independent_axes else synchronization
                 for k in range(6)
             ]
         else:
             inp.per_dof_synchronization = None
         inp.synchronization = synchronization
-        inp.minimum_duration = minimum_duration
-        result = self._otg.update(inp, self._output)
-        self._output.pass_to_input(inp)
-        return bool(result == ruckig.Result.Finished)
+        self._mode = (velocity_axes, independent_axes, synchronization)
 
     def state(self) -> MotionState:
         """The commanded state after the last update.
@@ -264,12 +331,17 @@ class CartesianGenerator:
             of the changing Jacobian, which vanishes for rotations about a fixed axis.
         """
         q = self._input.current_position
-        rotvec = np.array(q[3:6], dtype=float)
-        pose = make_transform(rotation_from_vector(rotvec) @ self._R0, q[:3])
-        J = _left_jacobian(rotvec)
         qd = np.array(self._input.current_velocity, dtype=float)
         qdd = np.array(self._input.current_acceleration, dtype=float)
-        velocity = np.concatenate([qd[:3], J @ qd[3:]])
-        acceleration = np.concatenate([qdd[:3], J @ qdd[3:]])
-        return MotionState(pose, velocity, acceleration)
-
+        pose = np.eye(4)
+        pose[:3, 3] = q[:3]
+        if q[3] == 0.0 and q[4] == 0.0 and q[5] == 0.0:
+            # Contact primitives hold the orientation: skip the exponential map.
+            pose[:3, :3] = self._R0
+            return MotionState(pose, qd, qdd)
+        rotvec = np.array(q[3:6], dtype=float)
+        pose[:3, :3] = rotation_from_vector(rotvec) @ self._R0
+        J = _left_jacobian(rotvec)
+        qd[3:] = J @ qd[3:]
+        qdd[3:] = J @ qdd[3:]
+        return MotionState(pose, qd, qdd)

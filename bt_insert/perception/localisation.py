@@ -11,7 +11,6 @@ import logging
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -25,6 +24,7 @@ from bt_insert.perception.backprojection import (
     mask_bbox,
     pixel_rays,
 )
+from bt_insert.perception.masks import fill_holes_in_box, ring_around
 from bt_insert.perception.planes import Plane, fit_plane
 from bt_insert.perception.segmentation import Segmenter
 from bt_insert.perception.yaw import (
@@ -49,7 +49,8 @@ class HoleCandidate:
 
     Attributes:
         index: Position in the detection order.
-        mask: (H, W) bool mask of the opening in the overview image.
+        mask: (H, W) bool mask of the opening in the overview image, with the regions it
+            encloses filled.
         bbox: Tight pixel box of the mask.
         centroid_world: (3,) centre of the opening on the plate plane, world mm.
         normal_world: (3,) unit normal of the plate around the hole, pointing up.
@@ -106,14 +107,6 @@ def check_frame(frame: RGBDFrame) -> RGBDFrame:
     return frame
 
 
-def _ring(region: NDArray[np.bool_], ring_px: int) -> NDArray[np.bool_]:
-    def grow(r: int) -> NDArray[np.bool_]:
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        return cv2.dilate(region.astype(np.uint8), kernel).astype(bool)
-
-    return grow(_RING_GAP_PX + ring_px) & ~grow(_RING_GAP_PX)
-
-
 def localise_mask(
     frame: RGBDFrame, mask: NDArray[np.bool_], config: DetectionConfig, index: int = 0
 ) -> HoleCandidate:
@@ -137,6 +130,9 @@ def localise_mask(
         raise InputError(f"mask {index}: shape {mask.shape} differs from depth {depth.shape}")
     if not np.any(mask):
         raise InputError(f"mask {index}: empty")
+    # The opening is the mask with what it encloses: an internal feature nearly flush with
+    # the plate (the USB-A tongue) belongs to the hole, not to the plate ring.
+    mask = fill_holes_in_box(mask)
     intr, T = frame.intrinsics, frame.T_world_camera
     tight = mask_bbox(mask)
     h, w = depth.shape
@@ -149,7 +145,7 @@ def localise_mask(
     ring_px = max(2, math.ceil(config.ring_width_mm / mm_per_px))
     box = tight.grown(ring_px + _RING_GAP_PX + 1, w, h)
     region = mask[box.slices]
-    ring = _ring(region, ring_px)
+    ring = ring_around(region, _RING_GAP_PX, ring_px)
     inside = backproject_region(depth, region, box, intr, T)
     around_points = backproject_region(depth, ring, box, intr, T)
     heights = np.concatenate([inside.world[:, 2], around_points.world[:, 2]])

@@ -27,13 +27,18 @@ from numpy.typing import NDArray
 
 from bt_insert.cell import CameraIntrinsics, RGBDFrame
 from bt_insert.config import DetectionConfig
-from bt_insert.errors import InputError
+from bt_insert.errors import ConfigError, InputError
 from bt_insert.perception.backprojection import pixel_rays
+from bt_insert.perception.masks import close_mask, dilate_mask, fill_holes, remove_specks
 from bt_insert.perception.planes import Plane, fit_plane
 
 logger = logging.getLogger(__name__)
 
 Mask = NDArray[np.bool_]
+
+_SPECK_PX = 5
+"""Connected groups of fewer pixels are sensor specks, not openings."""
+_MIN_DEEP_FRACTION = 0.5
 
 
 @runtime_checkable
@@ -52,22 +57,6 @@ def _ray_grid(intrinsics: CameraIntrinsics) -> tuple[NDArray[np.float32], NDArra
     return (u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy
 
 
-def enclosed_pixels(surface: Mask) -> Mask:
-    """Pixels outside ``surface`` that ``surface`` surrounds (cannot reach the image border).
-
-    Args:
-        surface: (H, W) bool mask of one surface.
-
-    Returns:
-        (H, W) bool mask of the enclosed pixels.
-    """
-    padded = np.pad(~surface, 1, constant_values=True).astype(np.uint8)
-    # 4-connectivity for the outside: a diagonal gap in the surface does not let it in.
-    _, labels = cv2.connectedComponents(padded, connectivity=4)
-    outside = labels == labels[0, 0]
-    return (~surface) & ~outside[1:-1, 1:-1]
-
-
 class ClassicalSegmenter:
     """Holes as regions below a fitted surface, or without depth, that the surface encloses.
 
@@ -79,6 +68,11 @@ class ClassicalSegmenter:
         min_plane_fraction: A plane must hold this fraction of the samples.
         min_ring_support: Fraction of the ring around a region that must lie on the
             surface; rejects gaps between two surfaces (occlusion shadows).
+        merge_gap_mm: Parts of one opening closer than this are merged (an internal
+            feature nearly flush with the plate, such as the USB-A tongue, splits the
+            opening's depth into strips).
+        min_floor_mm: Over half of a hole's pixels are at least this far below the
+            surface or have no depth; shallower regions are depth noise.
     """
 
     def __init__(
@@ -88,12 +82,16 @@ class ClassicalSegmenter:
         sample_stride: int = 4,
         min_plane_fraction: float = 0.01,
         min_ring_support: float = 0.6,
+        merge_gap_mm: float = 1.0,
+        min_floor_mm: float = 3.0,
     ) -> None:
         self._config = config
         self._max_planes = max_planes
         self._stride = sample_stride
         self._min_plane_fraction = min_plane_fraction
         self._min_ring_support = min_ring_support
+        self._merge_gap_mm = merge_gap_mm
+        self._min_floor_mm = min_floor_mm
 
     def fit_planes(self, frame: RGBDFrame) -> list[Plane]:
         """Dominant planes of the depth image in the camera frame, normals towards the camera.
@@ -140,28 +138,35 @@ class ClassicalSegmenter:
         depth = frame.depth_mm.astype(np.float32)
         valid = depth > 0
         claimed = np.zeros(depth.shape, dtype=bool)
+        # Merging distance in pixels at the typical depth of the frame.
+        merge_px = round(self._merge_gap_mm * intr.fx / float(np.median(depth[valid])) / 2.0)
         masks: list[Mask] = []
         for plane in self.fit_planes(frame):
             nx, ny, nz = (float(c) for c in plane.normal)
             n_dot_q = nx * qx[None, :] + ny * qy[:, None] + nz
             height = depth * n_dot_q + plane.offset  # above the plane = towards the camera
             inlier = valid & (np.abs(height) <= self._config.plane_distance_mm)
-            surface = cv2.morphologyEx(
-                inlier.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)
-            ).astype(bool)
-            below = valid & (height < -self._config.below_plane_mm)
-            candidates = enclosed_pixels(surface) & (below | ~valid) & ~claimed
+            surface = close_mask(inlier, 1)
+            footprint = fill_holes(surface)
+            below = remove_specks(valid & (height < -self._config.below_plane_mm), _SPECK_PX)
+            candidates = footprint & (below | ~valid) & ~claimed
+            candidates = close_mask(candidates, merge_px) & footprint
+            deep = ~valid | (height < -self._min_floor_mm)
             # Footprint of one pixel on the plane: Z^2 / (fx fy |n.q|) with Z the plane depth.
             with np.errstate(divide="ignore", invalid="ignore"):
                 plane_depth = -plane.offset / n_dot_q
                 pixel_area = plane_depth**2 / (intr.fx * intr.fy * np.abs(n_dot_q))
-            for mask in self._components(candidates, surface, pixel_area):
+            for mask in self._components(candidates, deep, surface, pixel_area):
                 claimed |= mask
                 masks.append(mask)
         return masks
 
     def _components(
-        self, candidates: Mask, surface: Mask, pixel_area: NDArray[np.float32]
+        self,
+        candidates: Mask,
+        deep: Mask,
+        surface: Mask,
+        pixel_area: NDArray[np.float32],
     ) -> list[Mask]:
         count, labels, stats, _ = cv2.connectedComponentsWithStats(
             candidates.astype(np.uint8), connectivity=8
@@ -170,10 +175,14 @@ class ClassicalSegmenter:
         out: list[Mask] = []
         for label in range(1, count):
             x, y, bw, bh, n = (int(v) for v in stats[label])
-            if n < 3:
+            if n < _SPECK_PX:
                 continue
             y0, y1, x0, x1 = y, y + bh, x, x + bw
             region = labels[y0:y1, x0:x1] == label
+            # Depth noise makes shallow specks below the plate; a hole has a floor well
+            # below it (or none the camera sees) over most of its opening.
+            if np.mean(deep[y0:y1, x0:x1][region]) < _MIN_DEEP_FRACTION:
+                continue
             area = float(np.sum(pixel_area[y0:y1, x0:x1][region]))
             if not self._config.min_hole_area_mm2 <= area <= self._config.max_hole_area_mm2:
                 continue
@@ -181,15 +190,15 @@ class ClassicalSegmenter:
             ring_px = max(2, round(self._config.ring_width_mm / mm_per_px))
             gy0, gy1 = max(0, y0 - ring_px), min(h, y1 + ring_px)
             gx0, gx1 = max(0, x0 - ring_px), min(w, x1 + ring_px)
-            grown = np.zeros((gy1 - gy0, gx1 - gx0), np.uint8)
+            grown = np.zeros((gy1 - gy0, gx1 - gx0), dtype=bool)
             grown[y0 - gy0 : y1 - gy0, x0 - gx0 : x1 - gx0] = region
-            kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * ring_px + 1,) * 2)
-            ring = cv2.dilate(grown, kernel).astype(bool) & ~grown.astype(bool)
+            grown = fill_holes(grown)
+            ring = dilate_mask(grown, ring_px) & ~grown
             support = float(np.mean(surface[gy0:gy1, gx0:gx1][ring])) if ring.any() else 0.0
             if support < self._min_ring_support:
                 continue
             mask = np.zeros((h, w), dtype=bool)
-            mask[y0:y1, x0:x1] = region
+            mask[gy0:gy1, gx0:gx1] = grown
             out.append(mask)
         return out
 
@@ -284,6 +293,8 @@ class SAMSegmenter:
         directory = Path(model_dir)
         if not directory.is_dir():
             raise InputError(f"SAM: model directory not found: {directory}")
+        if not (directory / "config.json").is_file():
+            raise InputError(f"SAM: cannot load a model from {directory}: no config.json in it")
         from transformers import pipeline
 
         try:
@@ -330,8 +341,6 @@ def build_segmenter(config: DetectionConfig) -> Segmenter:
         ConfigError: If a learned segmenter is chosen without ``detection.weights``.
         InputError: If its weights are missing or its package is not installed.
     """
-    from bt_insert.errors import ConfigError
-
     if config.segmenter == "classical":
         return ClassicalSegmenter(config)
     if config.weights is None:

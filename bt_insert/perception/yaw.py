@@ -31,6 +31,9 @@ ROTATIONS_DEG = (0, 90, 180, 270)
 """Rotations of the canonical view, in the order :func:`four_rotations` returns them."""
 
 _DIRECTION_PROBE_PX = 20.0
+_MIN_ELONGATION = 1.5
+"""Second-moment eigenvalue ratio above which a mask has a principal axis."""
+_REFINE_AGREEMENT_DEG = 15.0
 
 ScalarT = TypeVar("ScalarT", bound=np.generic)
 
@@ -60,6 +63,8 @@ def mask_contour_points(mask: NDArray[np.bool_]) -> NDArray[np.int32]:
 def min_area_rect_theta(mask: NDArray[np.bool_]) -> float:
     """Angle of the mask's minimum-area rectangle, in [0, 90) degrees, CCW on screen.
 
+    The rectangle is refined by the mask's principal axis when both agree (see the body).
+
     OpenCV has reported the rectangle angle in [-90, 0) (before 4.5.1 and from 4.13),
     and in (0, 90] (4.5.1 to 4.12), always measured from +x towards +y in pixel
     coordinates, i.e. clockwise on screen. A rectangle's sides are 90 degrees apart, so
@@ -77,6 +82,41 @@ def min_area_rect_theta(mask: NDArray[np.bool_]) -> float:
     points = mask_contour_points(mask).astype(np.float32)
     _, _, angle = cv2.minAreaRect(points)
     theta = (-float(angle)) % 90.0
+    theta = 0.0 if theta >= 90.0 - 1e-9 else theta
+    # The rectangle of a pixel staircase snaps to the grid (a 26 x 9 px bar at 3 degrees
+    # can come out at 0). For an elongated opening with a mirror axis (every connector
+    # here) the principal axis is a sub-pixel estimate of the same side set; it is used
+    # when it agrees with the rectangle, which keeps the rectangle's choice for square or
+    # irregular shapes.
+    refined = principal_axis_theta(mask)
+    if refined is not None and abs(_difference_mod_90(refined, theta)) <= _REFINE_AGREEMENT_DEG:
+        return refined
+    return theta
+
+
+def _difference_mod_90(a: float, b: float) -> float:
+    return (a - b + 45.0) % 90.0 - 45.0
+
+
+def principal_axis_theta(mask: NDArray[np.bool_]) -> float | None:
+    """Angle of a mask's principal (second-moment) axis, in [0, 90) degrees CCW on screen.
+
+    Args:
+        mask: (H, W) bool mask.
+
+    Returns:
+        theta, or None when the mask is not elongated enough for the axis to be defined
+        (eigenvalue ratio below :data:`_MIN_ELONGATION`).
+    """
+    m = cv2.moments(mask.astype(np.uint8), binaryImage=True)
+    a, b, c = m["mu20"], m["mu11"], m["mu02"]
+    spread = math.hypot(a - c, 2.0 * b)
+    small = (a + c - spread) / 2.0
+    large = (a + c + spread) / 2.0
+    if small <= 0.0 or large / small < _MIN_ELONGATION:
+        return None
+    # Axis angle in pixel coordinates (towards +y, clockwise on screen), negated.
+    theta = (-math.degrees(0.5 * math.atan2(2.0 * b, a - c))) % 90.0
     return 0.0 if theta >= 90.0 - 1e-9 else theta
 
 
@@ -135,11 +175,11 @@ def _interpolation_for(array: NDArray[np.generic]) -> int:
 
 
 def canonical_crop(
-    image: NDArray[np.generic],
+    image: NDArray[ScalarT],
     center_px: tuple[float, float],
     theta_deg: float,
     size_px: int,
-) -> NDArray[np.generic]:
+) -> NDArray[ScalarT]:
     """Axis-aligned square crop: its +x axis is the image direction at ``theta_deg``.
 
     The content is turned clockwise on screen by ``theta`` about ``center_px``
@@ -160,12 +200,43 @@ def canonical_crop(
     Raises:
         InputError: If ``size_px`` is not positive or the image is empty.
     """
+    return similarity_crop(image, center_px, -float(theta_deg), 1.0, size_px)
+
+
+def similarity_crop(
+    image: NDArray[ScalarT],
+    center_px: tuple[float, float],
+    rotation_deg: float,
+    scale: float,
+    size_px: int,
+) -> NDArray[ScalarT]:
+    """Square crop centred on ``center_px``, content turned and scaled about that point.
+
+    Sampling goes straight into the output canvas, so nothing is cut at the corners;
+    pixels outside the source read as 0. 8-bit images are interpolated bilinearly, depth
+    and bool masks by nearest neighbour.
+
+    Args:
+        image: (H, W, C) or (H, W) array.
+        center_px: Source point that lands on the crop centre, (x, y).
+        rotation_deg: Turn of the content, CCW on screen (``getRotationMatrix2D`` sign).
+        scale: Output pixels per source pixel.
+        size_px: Side of the square output.
+
+    Returns:
+        The (size_px, size_px[, C]) crop with the input's dtype.
+
+    Raises:
+        InputError: If ``size_px`` or ``scale`` is not positive or the image is empty.
+    """
     if size_px <= 0:
-        raise InputError(f"canonical_crop: size_px must be positive, got {size_px}")
+        raise InputError(f"crop: size_px must be positive, got {size_px}")
+    if not scale > 0:
+        raise InputError(f"crop: scale must be positive, got {scale}")
     if image.size == 0 or image.ndim not in (2, 3):
-        raise InputError(f"canonical_crop: expected a non-empty 2-D or 3-D image, got {image.shape}")
+        raise InputError(f"crop: expected a non-empty 2-D or 3-D image, got shape {image.shape}")
     cx, cy = float(center_px[0]), float(center_px[1])
-    M = cv2.getRotationMatrix2D((cx, cy), -float(theta_deg), 1.0)
+    M = cv2.getRotationMatrix2D((cx, cy), float(rotation_deg), float(scale))
     half = (size_px - 1) / 2.0
     M[0, 2] += half - cx
     M[1, 2] += half - cy

@@ -120,12 +120,14 @@ def central_component(mask: BoolMap, min_area_px: int) -> BoolMap:
     Returns:
         The chosen component, or an all-False map when there is none.
     """
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        mask.astype(np.uint8), connectivity=8
+    )
     h, w = mask.shape
     ys, xs = np.indices((h, w))
     distance = np.hypot(xs - (w - 1) / 2.0, ys - (h - 1) / 2.0)
     nearest = np.full(count, np.inf)
-    np.minimum.at(nearest, labels.ravel(), distance.ravel())
+    np.minimum.at(nearest, np.asarray(labels, np.int64).ravel(), distance.ravel())
     best, best_key = 0, (math.inf, 0.0)
     for label in range(1, count):
         area = float(stats[label, cv2.CC_STAT_AREA])
@@ -142,7 +144,7 @@ def central_component(mask: BoolMap, min_area_px: int) -> BoolMap:
 
 def _disk(radius_px: int) -> NDArray[np.uint8]:
     size = 2 * radius_px + 1
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    return np.asarray(cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)), np.uint8)
 
 
 def _close(mask: BoolMap, radius_px: int) -> BoolMap:
@@ -173,7 +175,12 @@ def _border_median(depth: NDArray[np.float32]) -> float | None:
     h, w = depth.shape
     band = max(1, min(h, w) // 10)
     ring = np.concatenate(
-        [depth[:band].ravel(), depth[-band:].ravel(), depth[:, :band].ravel(), depth[:, -band:].ravel()]
+        [
+            depth[:band].ravel(),
+            depth[-band:].ravel(),
+            depth[:, :band].ravel(),
+            depth[:, -band:].ravel(),
+        ]
     )
     ring = ring[ring > 0]
     return float(np.median(ring)) if ring.size else None
@@ -198,7 +205,9 @@ class SilhouetteParams:
     min_feature_mm2: float = 1.0
 
 
-def hole_maps(view: View, params: SilhouetteParams, mm_per_px: float) -> tuple[BoolMap, BoolMap, bool]:
+def hole_maps(
+    view: View, params: SilhouetteParams, mm_per_px: float
+) -> tuple[BoolMap, BoolMap, bool]:
     """Outline and free space of a hole's cross view, in the view's pixels.
 
     Args:
@@ -227,7 +236,9 @@ def hole_maps(view: View, params: SilhouetteParams, mm_per_px: float) -> tuple[B
     )
 
 
-def peg_maps(view: View, params: SilhouetteParams, mm_per_px: float) -> tuple[BoolMap, BoolMap, bool]:
+def peg_maps(
+    view: View, params: SilhouetteParams, mm_per_px: float
+) -> tuple[BoolMap, BoolMap, bool]:
     """Outline and solid material of a peg's cross view (seen from below), in pixels.
 
     Args:
@@ -242,7 +253,11 @@ def peg_maps(view: View, params: SilhouetteParams, mm_per_px: float) -> tuple[Bo
     tip = None
     if depth is not None and np.any(depth > 0):
         tip = float(np.percentile(depth[depth > 0], 1.0))
-    near = (depth > 0) & (depth <= tip + params.tip_span_mm) if depth is not None and tip is not None else None
+    near = (
+        (depth > 0) & (depth <= tip + params.tip_span_mm)
+        if depth is not None and tip is not None
+        else None
+    )
     if view.mask is not None:
         face = view.mask.astype(bool)
     elif near is not None:
@@ -282,7 +297,9 @@ def _outline_and_fill(
 
 
 def _drop_small(mask: BoolMap, min_area_px: int) -> BoolMap:
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        mask.astype(np.uint8), connectivity=8
+    )
     keep = np.zeros(count, dtype=bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area_px
     return np.asarray(keep[labels])
@@ -356,13 +373,17 @@ class GeometricScorer:
         params: SilhouetteParams | None = None,
     ) -> None:
         if grid_mm <= 0 or temperature <= 0 or rotation_step_deg <= 0:
-            raise InputError("GeometricScorer: grid_mm, temperature and rotation_step_deg must be positive")
+            raise InputError(
+                "GeometricScorer: grid_mm, temperature and rotation_step_deg must be positive"
+            )
         if not 0.0 < yes_threshold < 1.0:
-            raise InputError(f"GeometricScorer: yes_threshold must be in (0, 1), got {yes_threshold}")
+            raise InputError(
+                f"GeometricScorer: yes_threshold must be in (0, 1), got {yes_threshold}"
+            )
         if min(max_rotation_error_deg, max_offset_mm, collision_tolerance_mm, collision_weight) < 0:
             raise InputError(
-                "GeometricScorer: max_rotation_error_deg, max_offset_mm, collision_tolerance_mm and "
-                "collision_weight must be >= 0"
+                "GeometricScorer: max_rotation_error_deg, max_offset_mm, "
+                "collision_tolerance_mm and collision_weight must be >= 0"
             )
         self.grid_mm = grid_mm
         self.yes_threshold = yes_threshold
@@ -407,7 +428,9 @@ class GeometricScorer:
         limit = self.max_rotation_error_deg
         step = min(self.rotation_step_deg, max(limit, 1e-9))
         near_zero = np.arange(-limit, limit + 1e-9, step) if limit > 0 else np.zeros(1)
-        return [self._answer(self.fit(peg.cross, rotation.cross, near_zero)) for rotation in rotations]
+        return [
+            self._answer(self.fit(peg.cross, rotation.cross, near_zero)) for rotation in rotations
+        ]
 
     def silhouettes(self, peg: View, hole: View) -> tuple[Silhouette, Silhouette]:
         """Extracts both silhouettes on the common grid, the peg un-mirrored.
@@ -448,8 +471,8 @@ class GeometricScorer:
     def fit(self, peg: View, hole: View, angles_deg: NDArray[np.float64]) -> Fit:
         """Finds the best placement of the peg over the hole.
 
-        A coarse pass tries every angle at zero offset; the three best angles are refined
-        with finer angles and small centroid offsets.
+        A coarse pass tries every angle at zero offset, the three best angles are refined
+        with finer angles, then small centroid offsets are tried around the best.
 
         Args:
             peg: Cross view of the peg tip (from below).
@@ -470,31 +493,35 @@ class GeometricScorer:
         reach = canvas.hole.fill if compare_fill else canvas.hole.outline
         tolerance_px = round(self.collision_tolerance_mm / self.grid_mm)
         if tolerance_px > 0:
-            reach = cv2.dilate(reach, _disk(tolerance_px))
+            reach = np.asarray(cv2.dilate(reach, _disk(tolerance_px)), np.float32)
 
         def evaluate(angle: float, dx: float, dy: float) -> Fit:
             outline, fill = canvas.place_peg(angle, dx, dy)
             outline_iou = _soft_iou(outline, canvas.hole.outline)
             fill_iou = _soft_iou(fill, canvas.hole.fill) if compare_fill else outline_iou
             material = fill if compare_fill else outline
-            collision = float(np.clip(material - reach, 0.0, None).sum()) / max(float(material.sum()), 1e-9)
+            collision = float(np.clip(material - reach, 0.0, None).sum()) / max(
+                float(material.sum()), 1e-9
+            )
             score = 0.5 * (outline_iou + fill_iou) * math.exp(-self.collision_weight * collision)
             offset = (dx * self.grid_mm, dy * self.grid_mm)
             return Fit(score, outline_iou, fill_iou, collision, float(angle), offset)
 
         coarse = sorted((evaluate(float(a), 0.0, 0.0) for a in angles_deg), key=lambda f: -f.score)
         step = float(angles_deg[1] - angles_deg[0]) if len(angles_deg) > 1 else 0.0
-        fine_angles = np.linspace(-step / 2.0, step / 2.0, 5) if step > 0 else np.zeros(1)
-        shift = self.max_offset_mm / self.grid_mm
-        shifts = np.linspace(-shift, shift, 3) if shift > 0 else np.zeros(1)
         best = coarse[0]
-        for seed in coarse[:3]:
-            for delta in fine_angles:
-                for dx in shifts:
-                    for dy in shifts:
-                        candidate = evaluate(seed.angle_deg + float(delta), float(dx), float(dy))
-                        if candidate.score > best.score:
-                            best = candidate
+        if step > 0:
+            for seed in coarse[:3]:
+                for delta in np.linspace(-step / 2.0, step / 2.0, 5):
+                    candidate = evaluate(seed.angle_deg + float(delta), 0.0, 0.0)
+                    best = candidate if candidate.score > best.score else best
+        shift = self.max_offset_mm / self.grid_mm
+        if shift > 0:
+            angle = best.angle_deg
+            for dx in np.linspace(-shift, shift, 3):
+                for dy in np.linspace(-shift, shift, 3):
+                    candidate = evaluate(angle, float(dx), float(dy))
+                    best = candidate if candidate.score > best.score else best
         return best
 
     def probability_of_yes(self, score: float) -> float:
@@ -510,7 +537,11 @@ class GeometricScorer:
 
     def _answer(self, fit: Fit) -> Answer:
         p_yes = self.probability_of_yes(fit.score)
-        return Answer(yes=True, probability=p_yes) if p_yes >= 0.5 else Answer(yes=False, probability=1.0 - p_yes)
+        return (
+            Answer(yes=True, probability=p_yes)
+            if p_yes >= 0.5
+            else Answer(yes=False, probability=1.0 - p_yes)
+        )
 
 
 class _Canvas:
@@ -527,7 +558,9 @@ class _Canvas:
         self._peg = peg
         self._peg_centroid = peg.centroid
 
-    def _warp(self, silhouette: Silhouette, matrix: NDArray[np.float64]) -> tuple[FloatMap, FloatMap]:
+    def _warp(
+        self, silhouette: Silhouette, matrix: NDArray[np.float64]
+    ) -> tuple[FloatMap, FloatMap]:
         stacked = np.dstack([silhouette.outline, silhouette.fill])
         warped = cv2.warpAffine(
             stacked, matrix, (self.size, self.size), flags=cv2.INTER_LINEAR, borderValue=(0.0, 0.0)
@@ -537,7 +570,7 @@ class _Canvas:
     def place_peg(self, angle_deg: float, dx: float, dy: float) -> tuple[FloatMap, FloatMap]:
         """Peg maps rotated about their centroid by ``angle_deg`` and centred plus (dx, dy)."""
         px, py = self._peg_centroid
-        matrix = cv2.getRotationMatrix2D((px, py), angle_deg, 1.0)
+        matrix = np.asarray(cv2.getRotationMatrix2D((px, py), angle_deg, 1.0), np.float64)
         matrix[0, 2] += self.centre - px + dx
         matrix[1, 2] += self.centre - py + dy
         return self._warp(self._peg, matrix)

@@ -89,7 +89,9 @@ class NoiseProfile:
                 rgb_shot=0.25,
                 lighting_jitter=1.0,
             )
-        raise InputError(f"noise profile {name!r} is unknown; choose one of {', '.join(NOISE_NAMES)}")
+        raise InputError(
+            f"noise profile {name!r} is unknown; choose one of {', '.join(NOISE_NAMES)}"
+        )
 
     @property
     def is_clean(self) -> bool:
@@ -107,7 +109,9 @@ class NoiseProfile:
         """
         return self.depth_sigma_at_1m_mm * (depth_mm / 1000.0) ** 2
 
-    def corrupt_depth(self, depth_mm: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
+    def corrupt_depth(
+        self, depth_mm: NDArray[np.float64], rng: np.random.Generator
+    ) -> NDArray[np.float64]:
         """Adds depth noise and dropouts to a clean depth image.
 
         Args:
@@ -153,7 +157,9 @@ class NoiseProfile:
         return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
 
 
-def _edge_pixels(depth_mm: NDArray[np.float64], valid: NDArray[np.bool_], jump_mm: float) -> NDArray[np.bool_]:
+def _edge_pixels(
+    depth_mm: NDArray[np.float64], valid: NDArray[np.bool_], jump_mm: float
+) -> NDArray[np.bool_]:
     """Pixels whose 3x3 neighbourhood spans a depth step larger than ``jump_mm``."""
     kernel = np.ones((3, 3), np.uint8)
     far = np.where(valid, depth_mm, 0.0).astype(np.float32)
@@ -170,7 +176,9 @@ def _narrow_slot_pixels(
     A grey-level opening (erode, then dilate) with a ``width_px`` square removes every
     "far" region that the square does not fit in; what it removed are the narrow slots.
     """
-    filled = np.where(valid, depth_mm, depth_mm[valid].max() if valid.any() else 0.0).astype(np.float32)
+    filled = np.where(valid, depth_mm, depth_mm[valid].max() if valid.any() else 0.0).astype(
+        np.float32
+    )
     kernel = np.ones((width_px, width_px), np.uint8)
     opened = cv2.morphologyEx(filled, cv2.MORPH_OPEN, kernel)
     return valid & (filled - opened > depth_step_mm)

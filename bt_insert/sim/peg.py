@@ -79,11 +79,6 @@ class PegSpec:
         """Distance from the tool centre point to the farthest footprint vertex."""
         return float(max(np.linalg.norm(p, axis=1).max() for p in self.footprint))
 
-    @cached_property
-    def max_profile(self) -> float:
-        """Largest profile height: the deepest recess or highest tab face."""
-        return max([0.0, *(f.height_mm for f in (*self.recesses, *self.tabs))])
-
     def profile(self, xy: ArrayLike) -> FloatArray:
         """Height of the peg's lower face above the tip at peg-frame points.
 
@@ -118,7 +113,7 @@ class PegSpec:
             float(np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1).sum())
             for p in (*self.footprint, *(r.outline_mm for r in self.recesses))
         )
-        spacing = max(0.15, perimeter / 800.0)
+        spacing = max(0.3, perimeter / 250.0)
         nudge = 1e-3
         rings = [shapes.offset_polygon(self.outline_mm, -nudge)]
         rings += [shapes.offset_polygon(t.outline_mm, -nudge) for t in self.tabs]
@@ -126,7 +121,7 @@ class PegSpec:
         rings += [shapes.offset_polygon(r.outline_mm, -nudge) for r in self.recesses]
         boundary = np.vstack([shapes.resample_boundary(r, spacing) for r in rings])
         x0, y0, x1, y1 = shapes.bounds(np.vstack(self.footprint))
-        step = max(0.4, math.sqrt((x1 - x0) * (y1 - y0) / 400.0))
+        step = max(0.5, math.sqrt((x1 - x0) * (y1 - y0) / 60.0))
         gx = np.arange(x0 + step / 2, x1, step)
         gy = np.arange(y0 + step / 2, y1, step)
         grid = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
@@ -152,11 +147,17 @@ def peg_for(hole: HoleSpec, length_mm: float = DEFAULT_LENGTH_MM) -> PegSpec:
     """
     c = hole.clearance_mm
     recesses = tuple(
-        PegFeature(s.name, shapes.offset_polygon(s.outline_mm, c), hole.depth_mm - s.depth_mm + RECESS_MARGIN_MM)
+        PegFeature(
+            s.name,
+            shapes.offset_polygon(s.outline_mm, c),
+            hole.depth_mm - s.depth_mm + RECESS_MARGIN_MM,
+        )
         for s in hole.solids
     )
     tabs = tuple(
-        PegFeature(s.name, shapes.offset_polygon(s.outline_mm, -c), max(0.0, hole.depth_mm - s.depth_mm))
+        PegFeature(
+            s.name, shapes.offset_polygon(s.outline_mm, -c), max(0.0, hole.depth_mm - s.depth_mm)
+        )
         for s in hole.slots
     )
     return PegSpec(
@@ -201,13 +202,13 @@ class PegHeightField:
         return -self.peg.length_mm, 0.0
 
     def detail_regions(self) -> list[DetailRegion]:
-        """The peg's bounding box."""
+        """The peg's bounding box (its edges step down to the background)."""
         x0, y0, x1, y1 = self._box
-        return [DetailRegion(x0, y0, x1, y1, -self.peg.max_profile, 0.0, LABEL_PEG)]
+        return [DetailRegion(x0, y0, x1, y1, -self.peg.length_mm, 0.0, LABEL_PEG)]
 
 
 def peg_heightfield(peg: PegSpec) -> PegHeightField:
-    """The peg tip as a :class:`~bt_insert.sim.heightfield.HeightField` (see :class:`PegHeightField`).
+    """The peg tip as a height field (see :class:`PegHeightField`).
 
     Args:
         peg: The peg.

@@ -38,7 +38,9 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -72,6 +74,8 @@ _NORMAL_PROBE_MM = 0.15
 """Half distance of the finite differences that give a wall's normal."""
 _MAX_ROUNDS = 64
 """Coarse/fine hand-overs per ray before it is given up as a miss (never reached in practice)."""
+_PREBUILD_TILES = 4096
+"""Largest number of coarse tiles built ahead of a rendering (about 4 m^2 of table)."""
 
 
 @dataclass(frozen=True)
@@ -80,17 +84,18 @@ class RayCastSettings:
 
     Attributes:
         coarse_step_mm: Largest horizontal step outside detail regions. Anything narrower
-            than this must lie in a detail region or it may be stepped over.
+            than this must lie in a detail region or it may be stepped over. Detail
+            regions that stand above their surroundings shorten it to their own size.
         fine_step_px: Horizontal step inside detail regions in pixel footprints.
         grid_resolution_mm: Sampling of detail regions in the per-field cache.
         max_grid_samples: Cap on samples per detail region; larger regions get a coarser grid.
         max_range_mm: Rays give up beyond this depth.
     """
 
-    coarse_step_mm: float = 10.0
+    coarse_step_mm: float = 20.0
     fine_step_px: float = 0.5
     grid_resolution_mm: float = 0.05
-    max_grid_samples: int = 2_000_000
+    max_grid_samples: int = 250_000
     max_range_mm: float = 10_000.0
 
 
@@ -204,7 +209,7 @@ class RenderResult:
     rgb: NDArray[np.uint8]
     depth_mm: NDArray[np.uint16]
     labels: NDArray[np.int32]
-    normals: NDArray[np.float32] | None = None
+    normals: NDArray[np.float32]
 
 
 @dataclass(frozen=True)
@@ -258,15 +263,21 @@ class DetailGrids:
             width, depth = region.xmax - region.xmin, region.ymax - region.ymin
             if not (width > 0 and depth > 0 and region.zmax >= region.zmin):
                 raise InputError(f"detail region {i} is empty or inverted: {region}")
-            res = max(settings.grid_resolution_mm, math.sqrt(width * depth / settings.max_grid_samples))
+            res = max(
+                settings.grid_resolution_mm, math.sqrt(width * depth / settings.max_grid_samples)
+            )
             nx, ny = max(1, math.ceil(width / res)), max(1, math.ceil(depth / res))
             xs = region.xmin + (np.arange(nx) + 0.5) * res
             ys = region.ymin + (np.arange(ny) + 0.5) * res
             gx, gy = np.meshgrid(xs, ys)
             points = np.column_stack([gx.ravel(), gy.ravel()])
-            # Clamping to the declared z range keeps the coarse "solid block" view of the
-            # region conservative and guarantees a hit on reaching the region's bottom.
-            heights.append(np.clip(np.asarray(field.height(points), dtype=float), region.zmin, region.zmax))
+            sampled = np.asarray(field.height(points), dtype=float)
+            # The box's z range must bound every sample: the coarse march treats the box as
+            # a solid block up to zmax, and a ray reaching zmin must have hit. Widening a
+            # declared range that is too tight keeps both true.
+            self.zmin[i] = min(region.zmin, float(sampled.min()))
+            self.zmax[i] = max(region.zmax, float(sampled.max()))
+            heights.append(sampled)
             labels.append(np.asarray(field.label(points), dtype=np.int32))
             self.res[i], self.nx[i], self.ny[i], self.offset[i] = res, nx, ny, total
             total += nx * ny
@@ -276,7 +287,38 @@ class DetailGrids:
             self.union = (self.xmin.min(), self.ymin.min(), self.xmax.max(), self.ymax.max())
         else:
             self.union = (math.inf, math.inf, -math.inf, -math.inf)
-        self._rim_by_label = {r.label: r.zmax for r in self.regions}
+        self._rim_by_label = {
+            r.label: float(z) for r, z in zip(self.regions, self.zmax, strict=True)
+        }
+        self.coarse_step_mm = min([settings.coarse_step_mm, *self._standing_sizes(field)])
+
+    def _standing_sizes(self, field: HeightField) -> list[float]:
+        """Smallest side of every region that rises above the surface just around it.
+
+        Such a region is a solid block to the coarse march, which must not step over it.
+        A region flush with its surroundings (a hole in the plate) cannot be stepped over.
+        """
+        sizes = []
+        ring = np.linspace(0.0, 1.0, 9)
+        for i in range(len(self.regions)):
+            x0, y0, x1, y1 = (
+                self.xmin[i] - 0.5,
+                self.ymin[i] - 0.5,
+                self.xmax[i] + 0.5,
+                self.ymax[i] + 0.5,
+            )
+            xs, ys = x0 + ring * (x1 - x0), y0 + ring * (y1 - y0)
+            points = np.vstack(
+                [
+                    np.column_stack([xs, np.full_like(xs, y0)]),
+                    np.column_stack([xs, np.full_like(xs, y1)]),
+                    np.column_stack([np.full_like(ys, x0), ys]),
+                    np.column_stack([np.full_like(ys, x1), ys]),
+                ]
+            )
+            if self.zmax[i] > float(np.max(field.height(points))) + _ON_SURFACE_MM:
+                sizes.append(float(min(self.xmax[i] - self.xmin[i], self.ymax[i] - self.ymin[i])))
+        return sizes
 
     def region_at(self, x: FloatArray, y: FloatArray) -> IntArray:
         """Index of the detail region containing each point, -1 for none.
@@ -326,7 +368,9 @@ class DetailGrids:
         res = self.res[region]
         nx = self.nx[region]
         ix = np.clip(np.floor((x - self.xmin[region]) / res).astype(np.int64), 0, nx - 1)
-        iy = np.clip(np.floor((y - self.ymin[region]) / res).astype(np.int64), 0, self.ny[region] - 1)
+        iy = np.clip(
+            np.floor((y - self.ymin[region]) / res).astype(np.int64), 0, self.ny[region] - 1
+        )
         return self.offset[region] + iy * nx + ix
 
     def rim_height(self, label: int) -> float | None:
@@ -334,15 +378,235 @@ class DetailGrids:
         return self._rim_by_label.get(label)
 
 
-class _FieldCache:
-    """Per-field data kept between renderings: the detail grids."""
+class CoarseTiles:
+    """A lazily grown cache of the field outside detail regions, in square tiles.
+
+    Outside detail regions the field is made of large flat pieces, so most tiles (the open
+    table, the plate's interior) hold a single height and label. Such a *uniform* tile
+    answers queries from the cache; a *mixed* tile (it contains a wall, such as the plate
+    edge) sends its queries to the field itself, so walls stay exact. Uniformity is judged
+    on a sample lattice finer than ``RayCastSettings.coarse_step_mm``, the size below which
+    coarse objects are not guaranteed to be seen anyway.
+
+    Every tile also knows the highest surface around it (:attr:`SKIP_RADIUS` tiles each
+    way, detail blocks included), which lets a ray skip empty space in one step.
+
+    Args:
+        field: The height field.
+        grids: Its detail regions; samples inside them do not count.
+        tile_mm: Side of a tile.
+        lattice: Samples per tile side.
+        max_tiles: Cap on the cached tile grid; queries beyond it go to the field.
+    """
+
+    SKIP_RADIUS = 2
+    _UNKNOWN, _UNIFORM, _MIXED = 0, 1, 2
+
+    def __init__(
+        self,
+        field: HeightField,
+        grids: DetailGrids,
+        tile_mm: float = 32.0,
+        lattice: int = 33,
+        max_tiles: int = 1_000_000,
+    ) -> None:
+        self.field = field
+        self.grids = grids
+        self.tile = tile_mm
+        self.lattice = lattice
+        self.max_tiles = max_tiles
+        self.ix0 = self.iy0 = 0
+        self.state = np.zeros((0, 0), dtype=np.int8)
+        self.height = np.zeros((0, 0))
+        self.label = np.zeros((0, 0), dtype=np.int32)
+        self.top = np.zeros((0, 0))
+        self._around: FloatArray | None = None
+
+    @property
+    def skip_mm(self) -> float:
+        """Horizontal distance a ray may travel while :meth:`highest_around` holds."""
+        return self.SKIP_RADIUS * self.tile
+
+    def _tile_of(
+        self, x: FloatArray, y: FloatArray
+    ) -> tuple[IntArray, IntArray, NDArray[np.bool_]]:
+        jx = np.floor(x / self.tile).astype(np.int64) - self.ix0
+        jy = np.floor(y / self.tile).astype(np.int64) - self.iy0
+        ny, nx = self.state.shape
+        return jx, jy, (jx >= 0) & (jx < nx) & (jy >= 0) & (jy < ny)
+
+    def cover_box(self, x0: float, y0: float, x1: float, y1: float) -> None:
+        """Builds every tile overlapping a world box (within ``max_tiles``).
+
+        Args:
+            x0: Lower x.
+            y0: Lower y.
+            x1: Upper x.
+            y1: Upper y.
+        """
+        ix = np.arange(math.floor(x0 / self.tile), math.floor(x1 / self.tile) + 1)
+        iy = np.arange(math.floor(y0 / self.tile), math.floor(y1 / self.tile) + 1)
+        if ix.size * iy.size > self.max_tiles:
+            return
+        gx, gy = np.meshgrid(ix, iy)
+        self._cover(gx.ravel(), gy.ravel())
+        jx, jy, ok = self._tile_of((gx.ravel() + 0.5) * self.tile, (gy.ravel() + 0.5) * self.tile)
+        if ok.any():
+            self._build(jx[ok], jy[ok])
+
+    def highest_around(self, x: FloatArray, y: FloatArray) -> FloatArray:
+        """Highest surface within :attr:`skip_mm` of each point (inf where unknown).
+
+        Args:
+            x: (N,) world x.
+            y: (N,) world y.
+
+        Returns:
+            (N,) upper bounds of the field near the points.
+        """
+        if self._around is None:
+            size = 2 * self.SKIP_RADIUS + 1
+            kernel = np.ones((size, size), np.uint8)
+            padded = np.pad(self.top, self.SKIP_RADIUS, constant_values=np.inf)
+            dilated = cv2.dilate(padded.astype(np.float32), kernel, borderValue=np.inf)
+            r = self.SKIP_RADIUS
+            self._around = dilated[r : r + self.top.shape[0], r : r + self.top.shape[1]].astype(
+                float
+            )
+        jx, jy, ok = self._tile_of(x, y)
+        out = np.full(x.shape, np.inf)
+        out[ok] = self._around[jy[ok], jx[ok]]
+        return out
+
+    def query(
+        self, x: FloatArray, y: FloatArray, want_label: bool
+    ) -> tuple[FloatArray, NDArray[np.int32] | None]:
+        """Height (and label) of the field at points outside every detail region.
+
+        Args:
+            x: (N,) world x.
+            y: (N,) world y.
+            want_label: Also return labels.
+
+        Returns:
+            (N,) heights and (N,) labels (None unless asked for).
+        """
+        self._cover(
+            np.floor(x / self.tile).astype(np.int64), np.floor(y / self.tile).astype(np.int64)
+        )
+        jx, jy, cached = self._tile_of(x, y)
+        state = np.full(x.shape, self._MIXED, dtype=np.int8)
+        state[cached] = self.state[jy[cached], jx[cached]]
+        unknown = state == self._UNKNOWN
+        if unknown.any():
+            self._build(jx[unknown], jy[unknown])
+            state[cached] = self.state[jy[cached], jx[cached]]
+        uniform = state == self._UNIFORM
+        h = np.empty(x.shape)
+        h[uniform] = self.height[jy[uniform], jx[uniform]]
+        exact = ~uniform
+        points = np.column_stack([x[exact], y[exact]]) if exact.any() else None
+        if points is not None:
+            h[exact] = np.asarray(self.field.height(points), dtype=float)
+        if not want_label:
+            return h, None
+        labels = np.empty(x.shape, dtype=np.int32)
+        labels[uniform] = self.label[jy[uniform], jx[uniform]]
+        if points is not None:
+            labels[exact] = np.asarray(self.field.label(points), dtype=np.int32)
+        return h, labels
+
+    def _cover(self, ix: IntArray, iy: IntArray) -> None:
+        """Grows the tile arrays to cover the given tiles, within ``max_tiles``."""
+        if ix.size == 0:
+            return
+        ny, nx = self.state.shape
+        lo_x, hi_x, lo_y, hi_y = int(ix.min()), int(ix.max()), int(iy.min()), int(iy.max())
+        if nx and ny:
+            lo_x, hi_x = min(lo_x, self.ix0), max(hi_x, self.ix0 + nx - 1)
+            lo_y, hi_y = min(lo_y, self.iy0), max(hi_y, self.iy0 + ny - 1)
+            if (lo_x, lo_y, hi_x, hi_y) == (
+                self.ix0,
+                self.iy0,
+                self.ix0 + nx - 1,
+                self.iy0 + ny - 1,
+            ):
+                return
+        new_nx, new_ny = hi_x - lo_x + 1, hi_y - lo_y + 1
+        if new_nx * new_ny > self.max_tiles:
+            return
+        ox, oy = self.ix0 - lo_x, self.iy0 - lo_y
+
+        def grown(old: NDArray[Any], fill: float) -> NDArray[Any]:
+            new = np.full((new_ny, new_nx), fill, dtype=old.dtype)
+            new[oy : oy + ny, ox : ox + nx] = old
+            return new
+
+        self.state = grown(self.state, self._UNKNOWN)
+        self.height = grown(self.height, 0.0)
+        self.label = grown(self.label, 0)
+        self.top = grown(self.top, np.inf)
+        self.ix0, self.iy0 = lo_x, lo_y
+        self._around = None
+
+    def _build(self, jx: IntArray, jy: IntArray) -> None:
+        """Samples the unknown tiles among the given ones and classifies them."""
+        ny, nx = self.state.shape
+        needed = np.zeros((ny, nx), dtype=bool)
+        needed[jy, jx] = True
+        ty, tx = np.nonzero(needed & (self.state == self._UNKNOWN))
+        if ty.size == 0:
+            return
+        k = np.linspace(0.0, 1.0, self.lattice) * self.tile
+        gx = ((tx + self.ix0) * self.tile)[:, None, None] + k[None, None, :]
+        gy = ((ty + self.iy0) * self.tile)[:, None, None] + k[None, :, None]
+        gx, gy = np.broadcast_arrays(gx, gy)
+        px, py = gx.ravel(), gy.ravel()
+        points = np.column_stack([px, py])
+        h = np.asarray(self.field.height(points), dtype=float).reshape(gx.shape)
+        lab = np.asarray(self.field.label(points), dtype=np.int32).reshape(gx.shape)
+        free = (self.grids.region_at(px, py) < 0).reshape(gx.shape)
+        axes = (1, 2)
+        h_hi = np.where(free, h, -np.inf).max(axis=axes)
+        h_lo = np.where(free, h, np.inf).min(axis=axes)
+        l_hi = np.where(free, lab, np.iinfo(np.int32).min).max(axis=axes)
+        l_lo = np.where(free, lab, np.iinfo(np.int32).max).min(axis=axes)
+        uniform = free.any(axis=axes) & (h_hi - h_lo <= _ON_SURFACE_MM) & (l_hi == l_lo)
+        self.state[ty, tx] = np.where(uniform, self._UNIFORM, self._MIXED)
+        self.height[ty, tx] = np.where(uniform, h_hi, 0.0)
+        self.label[ty, tx] = np.where(uniform, l_hi, 0)
+        self.top[ty, tx] = h.max(axis=axes)
+        self._raise_to_blocks(ty, tx)
+        self._around = None
+
+    def _raise_to_blocks(self, ty: IntArray, tx: IntArray) -> None:
+        """Raises the top of new tiles to every detail block overlapping them."""
+        g = self.grids
+        for i in range(len(g.regions)):
+            x0 = math.floor(g.xmin[i] / self.tile) - self.ix0
+            x1 = math.floor(g.xmax[i] / self.tile) - self.ix0
+            y0 = math.floor(g.ymin[i] / self.tile) - self.iy0
+            y1 = math.floor(g.ymax[i] / self.tile) - self.iy0
+            hit = (tx >= x0) & (tx <= x1) & (ty >= y0) & (ty <= y1)
+            self.top[ty[hit], tx[hit]] = np.maximum(self.top[ty[hit], tx[hit]], g.zmax[i])
+
+
+class FieldCache:
+    """Per-field data kept between renderings: detail grids and coarse tiles.
+
+    Args:
+        field: The height field.
+        settings: Ray-casting settings the grids depend on.
+    """
 
     def __init__(self, field: HeightField, settings: RayCastSettings) -> None:
         self.field = field
         self.settings = settings
         self.grids = DetailGrids(field, settings)
+        self.tiles = CoarseTiles(field, self.grids)
 
     def matches(self, field: HeightField, settings: RayCastSettings) -> bool:
+        """True when this cache was built for ``field`` with ``settings``."""
         return (
             self.field is field
             and self.settings == settings
@@ -350,11 +614,11 @@ class _FieldCache:
         )
 
 
-_CACHE: OrderedDict[int, _FieldCache] = OrderedDict()
+_CACHE: OrderedDict[int, FieldCache] = OrderedDict()
 _CACHE_SIZE = 8
 
 
-def field_cache(field: HeightField, settings: RayCastSettings) -> DetailGrids:
+def field_cache(field: HeightField, settings: RayCastSettings) -> FieldCache:
     """The cached detail grids of a field, built on first use.
 
     The cache assumes a field does not change while its detail regions stay the same;
@@ -365,17 +629,17 @@ def field_cache(field: HeightField, settings: RayCastSettings) -> DetailGrids:
         settings: Ray-casting settings the grids depend on.
 
     Returns:
-        The field's detail grids.
+        The field's cache.
     """
     key = id(field)
     entry = _CACHE.get(key)
     if entry is None or not entry.matches(field, settings):
-        entry = _FieldCache(field, settings)
+        entry = FieldCache(field, settings)
         _CACHE[key] = entry
     _CACHE.move_to_end(key)
     while len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
-    return entry.grids
+    return entry
 
 
 def clear_cache() -> None:
@@ -388,17 +652,21 @@ class _RayCaster:
 
     def __init__(
         self,
-        field: HeightField,
-        grids: DetailGrids,
+        cache: FieldCache,
         origin: FloatArray,
         directions: FloatArray,
         settings: RayCastSettings,
         rad_per_px: float,
     ) -> None:
-        self.field = field
-        self.grids = grids
+        self.field = cache.field
+        self.grids = cache.grids
+        self.tiles = cache.tiles
         self.o = origin
         self.d = directions
+        # Separate contiguous components: gathering rows of an (N, 3) array is far slower.
+        self.dx = np.ascontiguousarray(directions[:, 0])
+        self.dy = np.ascontiguousarray(directions[:, 1])
+        self.dz = np.ascontiguousarray(directions[:, 2])
         self.settings = settings
         self.rad_per_px = rad_per_px
         n = len(directions)
@@ -409,13 +677,14 @@ class _RayCaster:
 
     # --- height and label queries -------------------------------------------------------
 
-    def _points(self, ids: IntArray, t: FloatArray) -> FloatArray:
-        return self.o + t[:, None] * self.d[ids]
+    def _points(self, ids: IntArray, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        o = self.o
+        return o[0] + t * self.dx[ids], o[1] + t * self.dy[ids], o[2] + t * self.dz[ids]
 
     def _field_height(self, x: FloatArray, y: FloatArray) -> FloatArray:
         if x.size == 0:
             return np.zeros(0)
-        return np.asarray(self.field.height(np.column_stack([x, y])), dtype=float)
+        return self.tiles.query(x, y, want_label=False)[0]
 
     def _coarse_height(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, IntArray]:
         """Field height with every detail region raised to a solid block at its zmax."""
@@ -440,16 +709,16 @@ class _RayCaster:
         inside = region >= 0
         out[inside] = self.grids.label[self.grids.cell_index(region[inside], x[inside], y[inside])]
         if (~inside).any():
-            out[~inside] = np.asarray(
-                self.field.label(np.column_stack([x[~inside], y[~inside]])), dtype=np.int32
-            )
+            labels = self.tiles.query(x[~inside], y[~inside], want_label=True)[1]
+            assert labels is not None
+            out[~inside] = labels
         return out
 
     # --- the cast --------------------------------------------------------------------------
 
     def run(self) -> RayHits:
         zmin, zmax = (float(v) for v in self.field.z_range)
-        dz = self.d[:, 2]
+        dz = self.dz
         oz = self.o[2]
         max_range = self.settings.max_range_mm
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -468,6 +737,7 @@ class _RayCaster:
             t_hi[flat] = -1.0
         self.t_hi = t_hi
         ids = np.flatnonzero(t_lo <= t_hi)
+        self._prepare_tiles(ids, t_lo[ids], t_hi[ids])
         t = t_lo[ids]
         prev_t = np.full(ids.shape, np.nan)
         prev_h = np.full(ids.shape, np.nan)
@@ -477,6 +747,25 @@ class _RayCaster:
             ids, t, prev_t, prev_h = self._coarse_march(ids, t, prev_t, prev_h)
         return RayHits(t=self.t_hit, labels=self.labels, normals=self.normals)
 
+    def _prepare_tiles(self, ids: IntArray, t_lo: FloatArray, t_hi: FloatArray) -> None:
+        """Builds the coarse tiles under the rays' slab segments, if that area is modest.
+
+        With every tile around known, empty-space skipping works from the first step.
+        """
+        if ids.size == 0:
+            return
+        xs, ys = [], []
+        for t in (t_lo, t_hi):
+            x, y, _ = self._points(ids, t)
+            xs.append(x)
+            ys.append(y)
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        margin = self.tiles.skip_mm
+        x0, x1 = float(x.min()) - margin, float(x.max()) + margin
+        y0, y1 = float(y.min()) - margin, float(y.max()) + margin
+        if (x1 - x0) * (y1 - y0) <= _PREBUILD_TILES * self.tiles.tile**2:
+            self.tiles.cover_box(x0, y0, x1, y1)
+
     def _coarse_march(
         self, ids: IntArray, t: FloatArray, prev_t: FloatArray, prev_h: FloatArray
     ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
@@ -485,23 +774,27 @@ class _RayCaster:
         Returns:
             The rays that left a detail region without a hit, with their state, to march on.
         """
-        step_t = self.settings.coarse_step_mm / self.dxy
+        coarse_step, skip_step = self.grids.coarse_step_mm, self.tiles.skip_mm
         found: list[tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
         while ids.size:
-            p = self._points(ids, t)
-            h, _ = self._coarse_height(p[:, 0], p[:, 1])
-            below = p[:, 2] <= h + _ON_SURFACE_MM
+            x, y, z = self._points(ids, t)
+            dz = self.dz[ids]
+            # Above everything within skip_step around: jump to that height in one step,
+            # without asking the field. The bound then stands in for the height under the
+            # ray, which keeps the flat-face test of a landing exact.
+            h = self.tiles.highest_around(x, y)
+            skip = (z > h + _ON_SURFACE_MM) & (dz < 0)
+            probe = np.flatnonzero(~skip)
+            h[probe] = self._coarse_height(x[probe], y[probe])[0]
+            below = z <= h + _ON_SURFACE_MM
             if below.any():
                 first = np.isnan(prev_t[below])
                 ta = np.where(first, t[below], prev_t[below])
                 ha = np.where(first, h[below], prev_h[below])
                 found.append((ids[below], ta, t[below], ha, h[below]))
-            above = ~below
-            ids, t, h = ids[above], t[above], h[above]
-            exhausted = t >= self.t_hi[ids]
-            ids, t, h = ids[~exhausted], t[~exhausted], h[~exhausted]
-            dz = self.d[ids, 2]
-            t_next = t + step_t[ids]
+            keep = ~below & (t < self.t_hi[ids])
+            ids, t, h, dz, skip = ids[keep], t[keep], h[keep], dz[keep], skip[keep]
+            t_next = t + np.where(skip, skip_step, coarse_step) / self.dxy[ids]
             with np.errstate(divide="ignore", invalid="ignore"):
                 t_plane = np.where(dz < 0, (h - self.o[2]) / dz, np.inf)
             t_next = np.minimum(np.minimum(t_next, t_plane), self.t_hi[ids])
@@ -510,44 +803,89 @@ class _RayCaster:
             return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0)
         ids, ta, tb, ha, hb = (np.concatenate(parts) for parts in zip(*found, strict=True))
 
+        # A step that ends inside a detail block needs no bisection on the block's walls:
+        # the block is entered where its box says, unless the ray was below the surface
+        # just before that entry (a coarse wall in front of the block).
+        x, y, _ = self._points(ids, tb)
+        region = self.grids.region_at(x, y)
+        boxed = np.flatnonzero(region >= 0)
+        t_entry, _ = self._box_interval(ids[boxed], region[boxed], ta[boxed])
+        t_before = t_entry - 1e-6 * np.maximum(t_entry, 1.0)
+        x, y, z = self._points(ids[boxed], t_before)
+        h_before, _ = self._coarse_height(x, y)
+        blocked = (t_before > ta[boxed]) & (z <= h_before + _ON_SURFACE_MM)
+        direct = np.zeros(ids.shape, dtype=bool)
+        direct[boxed[~blocked]] = True
+        tb[boxed[blocked]] = t_before[blocked]
+        hb[boxed[blocked]] = h_before[blocked]
+        # ``boxed`` is sorted, so ``direct`` selects the same rays in the same order.
+        fine_ids, fine_region, fine_t = ids[direct], region[direct], ta[direct]
+        fine_prev_t, fine_prev_h = t_before[~blocked], h_before[~blocked]
+
         def coarse(sel: IntArray, x: FloatArray, y: FloatArray) -> FloatArray:
             return self._coarse_height(x, y)[0]
 
+        rest = ~direct
+        ids, ta, tb, ha, hb = ids[rest], ta[rest], tb[rest], ha[rest], hb[rest]
         ta, tb, ha, hb, wall = self._refine(ids, ta, tb, ha, hb, coarse)
-        p = self._points(ids, tb)
-        region = self.grids.region_at(p[:, 0], p[:, 1])
+        x, y, _ = self._points(ids, tb)
+        region = self.grids.region_at(x, y)
         into_region = region >= 0
         done = ~into_region
         self._record(ids[done], ta[done], tb[done], wall[done])
-        return self._fine_march(ids[into_region], region[into_region], ta[into_region])
+        return self._fine_march(
+            np.concatenate([fine_ids, ids[into_region]]),
+            np.concatenate([fine_region, region[into_region]]),
+            np.concatenate([fine_t, ta[into_region]]),
+            np.concatenate([fine_prev_t, ta[into_region]]),
+            np.concatenate([fine_prev_h, ha[into_region]]),
+        )
+
+    def _box_interval(
+        self, ids: IntArray, region: IntArray, t_from: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Ray parameters where each ray enters and leaves its region's box, from ``t_from`` on."""
+        g = self.grids
+        o = self.o
+        t_in = t_from.copy()
+        t_out = self.t_hi[ids].copy()
+        for origin, d, lo_b, hi_b in (
+            (o[0], self.dx[ids], g.xmin[region], g.xmax[region]),
+            (o[1], self.dy[ids], g.ymin[region], g.ymax[region]),
+            (o[2], self.dz[ids], g.zmin[region], g.zmax[region]),
+        ):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                a, b = (lo_b - origin) / d, (hi_b - origin) / d
+            moving = d != 0
+            t_in = np.where(moving, np.maximum(t_in, np.minimum(a, b)), t_in)
+            t_out = np.where(moving, np.minimum(t_out, np.maximum(a, b)), t_out)
+        return np.minimum(t_in, t_out), t_out
 
     def _fine_march(
-        self, ids: IntArray, region: IntArray, t_start: FloatArray
+        self,
+        ids: IntArray,
+        region: IntArray,
+        t_start: FloatArray,
+        prev_t: FloatArray,
+        prev_h: FloatArray,
     ) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
         """Marches rays inside one detail region each, on its cached grid.
+
+        Args:
+            ids: Rays.
+            region: Region of each ray.
+            t_start: Where to start; the march begins at the region's box from there on.
+            prev_t: Last point known above the surface, before the box.
+            prev_h: Surface height (or an upper bound of it) at ``prev_t``.
 
         Returns:
             Rays that left their region without a hit, with the state to resume coarsely.
         """
         g = self.grids
-        o, d = self.o, self.d[ids]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bounds = [
-                ((g.xmin[region] - o[0]) / d[:, 0], (g.xmax[region] - o[0]) / d[:, 0]),
-                ((g.ymin[region] - o[1]) / d[:, 1], (g.ymax[region] - o[1]) / d[:, 1]),
-                ((g.zmin[region] - o[2]) / d[:, 2], (g.zmax[region] - o[2]) / d[:, 2]),
-            ]
-        t_in = t_start.copy()
-        t_out = np.full(ids.shape, np.inf)
-        for axis, (a, b) in enumerate(bounds):
-            parallel = d[:, axis] == 0
-            lo, hi = np.minimum(a, b), np.maximum(a, b)
-            t_in = np.where(parallel, t_in, np.maximum(t_in, lo))
-            t_out = np.where(parallel, t_out, np.minimum(t_out, hi))
-        t_out = np.minimum(t_out, self.t_hi[ids])
-        t_in = np.minimum(t_in, t_out)
+        t_in, t_out = self._box_interval(ids, region, t_start)
         footprint = self.settings.fine_step_px * self.rad_per_px * np.maximum(t_in, 1.0)
-        step_t = np.maximum(g.res[region], footprint * np.linalg.norm(d, axis=1)) / self.dxy[ids]
+        length = np.sqrt(self.dx[ids] ** 2 + self.dy[ids] ** 2 + self.dz[ids] ** 2)
+        step_t = np.maximum(g.res[region], footprint * length) / self.dxy[ids]
 
         region_of = np.full(len(self.d), -1, dtype=np.int64)
         region_of[ids] = region
@@ -556,14 +894,12 @@ class _RayCaster:
             return g.height[g.cell_index(region_of[sel], x, y)]
 
         t, t_end, step = t_in, t_out, step_t
-        prev_t = np.full(ids.shape, np.nan)
-        prev_h = np.full(ids.shape, np.nan)
         found: list[tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
         leaving: list[tuple[IntArray, FloatArray, FloatArray]] = []
         while ids.size:
-            p = self._points(ids, t)
-            h = fine_height(ids, p[:, 0], p[:, 1])
-            below = p[:, 2] <= h + _ON_SURFACE_MM
+            x, y, z = self._points(ids, t)
+            h = fine_height(ids, x, y)
+            below = z <= h + _ON_SURFACE_MM
             if below.any():
                 first = np.isnan(prev_t[below])
                 found.append(
@@ -582,7 +918,7 @@ class _RayCaster:
                 leaving.append((ids[out], t[out], h[out]))
             keep = ~out
             ids, t, h, t_end, step = ids[keep], t[keep], h[keep], t_end[keep], step[keep]
-            dz = self.d[ids, 2]
+            dz = self.dz[ids]
             with np.errstate(divide="ignore", invalid="ignore"):
                 t_plane = np.where(dz < 0, (h - self.o[2]) / dz, np.inf)
             t_next = np.minimum(np.minimum(t + step, t_plane), t_end)
@@ -590,7 +926,7 @@ class _RayCaster:
         if found:
             f_ids, ta, tb, ha, hb = (np.concatenate(parts) for parts in zip(*found, strict=True))
             ta, tb, ha, hb, wall = self._refine(f_ids, ta, tb, ha, hb, fine_height)
-            self._record(f_ids, ta, tb, wall)
+            self._record(f_ids, ta, tb, wall, region_of[f_ids])
         if not leaving:
             return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0)
         l_ids, l_t, l_h = (np.concatenate(parts) for parts in zip(*leaving, strict=True))
@@ -615,14 +951,14 @@ class _RayCaster:
         Returns:
             ``ta, tb, ha, hb`` of the converged brackets and whether each is a wall.
         """
-        dz = self.d[ids, 2]
+        dz = self.dz[ids]
         with np.errstate(divide="ignore", invalid="ignore"):
             t_plane = np.where(dz != 0, (hb - self.o[2]) / dz, tb)
         flat = (t_plane >= ta - 1e-9) & (t_plane <= tb + 1e-9) & (np.abs(hb - ha) <= _WALL_STEP_MM)
         check = np.flatnonzero(flat & (np.abs(t_plane - tb) > _BISECT_TOL_MM))
         if check.size:
-            p = self._points(ids[check], t_plane[check])
-            h_plane = height(ids[check], p[:, 0], p[:, 1])
+            x, y, _ = self._points(ids[check], t_plane[check])
+            h_plane = height(ids[check], x, y)
             flat[check] = np.abs(h_plane - hb[check]) <= _WALL_STEP_MM
         ta, tb = ta.copy(), tb.copy()
         tb[flat] = np.clip(t_plane[flat], ta[flat], tb[flat])
@@ -632,9 +968,9 @@ class _RayCaster:
             longest = float((tb[open_] - ta[open_]).max())
             for _ in range(max(1, math.ceil(math.log2(longest / _BISECT_TOL_MM)))):
                 tm = 0.5 * (ta[open_] + tb[open_])
-                p = self._points(ids[open_], tm)
-                hm = height(ids[open_], p[:, 0], p[:, 1])
-                below = p[:, 2] <= hm + _ON_SURFACE_MM
+                x, y, z = self._points(ids[open_], tm)
+                hm = height(ids[open_], x, y)
+                below = z <= hm + _ON_SURFACE_MM
                 tb[open_] = np.where(below, tm, tb[open_])
                 hb[open_] = np.where(below, hm, hb[open_])
                 ta[open_] = np.where(below, ta[open_], tm)
@@ -642,32 +978,45 @@ class _RayCaster:
         wall = ~flat & (hb - ha > _WALL_STEP_MM)
         return ta, tb, ha, hb, wall
 
-    def _record(self, ids: IntArray, ta: FloatArray, tb: FloatArray, wall: NDArray[np.bool_]) -> None:
-        """Stores depth, label and normal of converged hits."""
+    def _record(
+        self,
+        ids: IntArray,
+        ta: FloatArray,
+        tb: FloatArray,
+        wall: NDArray[np.bool_],
+        region: IntArray | None = None,
+    ) -> None:
+        """Stores depth, label and normal of converged hits.
+
+        Hits found by a fine march take their label from the same grid cell that decided
+        the hit (``region`` given), so a hit on a region's boundary stays consistent.
+        """
         if ids.size == 0:
             return
-        pb = self._points(ids, tb)
-        labels = self._true_label(pb[:, 0], pb[:, 1])
+        xb, yb, _ = self._points(ids, tb)
+        if region is None:
+            labels = self._true_label(xb, yb)
+        else:
+            labels = self.grids.label[self.grids.cell_index(region, xb, yb)]
         normals = np.zeros((ids.size, 3))
         normals[:, 2] = 1.0
         w = np.flatnonzero(wall)
         if w.size:
-            pa = self._points(ids[w], ta[w])
-            lower = self._true_label(pa[:, 0], pa[:, 1])
+            xa, ya, _ = self._points(ids[w], ta[w])
+            lower = self._true_label(xa, ya)
             labels[w] = np.where(lower >= LABEL_HOLE_BASE, lower, labels[w])
-            normals[w] = self._wall_normals(pb[w], self.d[ids[w]])
+            normals[w] = self._wall_normals(xb[w], yb[w], self.d[ids[w]])
         self.t_hit[ids] = tb
         self.labels[ids] = labels
         self.normals[ids] = normals
 
-    def _wall_normals(self, points: FloatArray, directions: FloatArray) -> FloatArray:
+    def _wall_normals(self, x: FloatArray, y: FloatArray, directions: FloatArray) -> FloatArray:
         """Horizontal normals of walls from the field's height gradient, facing the ray."""
         e = _NORMAL_PROBE_MM
-        x, y = points[:, 0], points[:, 1]
         stacked_x = np.concatenate([x + e, x - e, x, x])
         stacked_y = np.concatenate([y, y, y + e, y - e])
         h = self._true_height(stacked_x, stacked_y).reshape(4, -1)
-        n = np.zeros_like(points)
+        n = np.zeros((x.size, 3))
         n[:, 0] = h[1] - h[0]
         n[:, 1] = h[3] - h[2]
         length = np.hypot(n[:, 0], n[:, 1])
@@ -680,7 +1029,9 @@ class _RayCaster:
         return n
 
 
-def camera_rays(intrinsics: CameraIntrinsics, T_world_camera: FloatArray) -> tuple[FloatArray, FloatArray]:
+def camera_rays(
+    intrinsics: CameraIntrinsics, T_world_camera: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """World origin and directions of every pixel's ray, row-major.
 
     Directions have a camera-frame z of 1, so a ray parameter equals depth.
@@ -725,8 +1076,10 @@ def cast_rays(
         The hits.
     """
     settings = settings or RayCastSettings()
-    grids = field_cache(field, settings)
-    return _RayCaster(field, grids, np.asarray(origin, float), np.asarray(directions, float), settings, rad_per_px).run()
+    cache = field_cache(field, settings)
+    return _RayCaster(
+        cache, np.asarray(origin, float), np.asarray(directions, float), settings, rad_per_px
+    ).run()
 
 
 def shade(
@@ -798,7 +1151,9 @@ def render(
             :class:`~bt_insert.cell.CameraIntrinsics`.
     """
     if not isinstance(intrinsics, CameraIntrinsics):
-        raise InputError(f"render: intrinsics must be CameraIntrinsics, got {type(intrinsics).__name__}")
+        raise InputError(
+            f"render: intrinsics must be CameraIntrinsics, got {type(intrinsics).__name__}"
+        )
     try:
         T = check_transform(T_world_camera, "render: T_world_camera")
     except ValueError as error:
@@ -809,11 +1164,13 @@ def render(
     if noise is not None and noise.lighting_jitter > 0:
         lighting = lighting.jittered(rng, noise.lighting_jitter)
     origin, directions = camera_rays(intrinsics, T)
-    grids = field_cache(field, settings)
+    cache = field_cache(field, settings)
     rad_per_px = 1.0 / math.sqrt(intrinsics.fx * intrinsics.fy)
-    hits = _RayCaster(field, grids, origin, directions, settings, rad_per_px).run()
+    hits = _RayCaster(cache, origin, directions, settings, rad_per_px).run()
     h, w = intrinsics.height, intrinsics.width
-    rgb = shade(hits, directions, grids, origin, lighting, palette or Palette()).reshape(h, w, 3)
+    rgb = shade(hits, directions, cache.grids, origin, lighting, palette or Palette()).reshape(
+        h, w, 3
+    )
     depth = np.where(hits.hit, hits.t, 0.0).reshape(h, w)
     if noise is not None and not noise.is_clean:
         depth = noise.corrupt_depth(depth, rng)
@@ -826,4 +1183,3 @@ def render(
         labels=hits.labels.reshape(h, w),
         normals=hits.normals.astype(np.float32).reshape(h, w, 3),
     )
-

@@ -7,6 +7,15 @@ through the same codec (:mod:`bt_insert.rft_protocol`) as on hardware.
 The device is stepped, never threaded: :meth:`SimulatedRFT.step` processes the host's
 pending commands and emits every sample due up to the given time. In lockstep the cell calls
 it each control cycle with virtual time; on wall time a thread may call it on a deadline.
+
+Lockstep wiring (one virtual channel per cell, so two cells in one process never talk)::
+
+    device = SimulatedRFT(can.Bus(interface="virtual", channel=ch), contact_wrench)
+    sensor = RFTSensor.from_config(ft_cfg, clock, stale_periods=5, threaded=False,
+                                   pump=lambda: device.step(clock.now()))
+    sensor.start()
+    # every control cycle:
+    clock.advance(dt); device.step(clock.now()); sensor.poll()
 """
 
 from __future__ import annotations
@@ -68,6 +77,16 @@ class RFTFaults:
 class SimulatedRFT:
     """Simulated RFT sensor: idle at power-up, streams after the start command.
 
+    The caller owns ``bus``. Open it without ``can_filters``: on the virtual interface
+    python-can filters in software, and a non-blocking ``recv`` stops at the first filtered
+    frame. The device ignores frames that are not commands on ``host_id`` itself.
+
+    Attributes:
+        rate_hz: Current output rate.
+        streaming: True between the start and the stop command.
+        samples_sent: Samples produced, including those a fault later dropped or damaged.
+        frames_sent: Frames put on the bus.
+
     Args:
         bus: The device's end of the CAN bus (receives host commands, sends responses).
         wrench_source: Returns the true wrench [Fx Fy Fz Tx Ty Tz] in N and N m, called once
@@ -103,7 +122,7 @@ class SimulatedRFT:
         self.data_ids = data_ids
         self.faults = faults if faults is not None else RFTFaults()
         self._rng = random.Random(seed)
-        self.rate_hz = 200  # the sensor's power-up default
+        self.rate_hz = 200  # rate parameter 0, taken as the power-up setting
         self.streaming = False
         self._bias = np.zeros(6)
         self._stream_start = 0.0
@@ -160,7 +179,7 @@ class SimulatedRFT:
             self._queue(rft.encode_rate_reply(rate is not None, 0 if rate is not None else 1), now)
 
     def _true_wrench(self) -> np.ndarray:
-        wrench = np.asarray(self.wrench_source(), dtype=float).reshape(-1)
+        wrench = np.array(self.wrench_source(), dtype=float).reshape(-1)
         if wrench.shape != (6,):
             raise InputError(
                 f"simulated RFT: wrench_source must return 6 values, got {wrench.shape}"

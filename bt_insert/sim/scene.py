@@ -41,8 +41,32 @@ FloatArray = NDArray[np.float64]
 SCENES_DIR = Path(__file__).parent / "scenes"
 SYMMETRY_MISMATCH = 0.005
 """Largest fraction of a hole's area allowed to change under a rotation it is symmetric to."""
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 HOLE_EDGE_MARGIN_MM = 2.0
 """Least plate material between a hole and the plate edge."""
+
+
+def _inverse_apply(T: FloatArray, xy: ArrayLike) -> FloatArray:
+    """Maps world xy points into the frame ``T`` (a rotation about z plus a translation).
+
+    Written out per column: a (N, 2) @ (2, 2) matmul is many times slower on large N.
+    """
+    P = np.asarray(xy, dtype=float).reshape(-1, 2)
+    dx = P[:, 0] - T[0, 3]
+    dy = P[:, 1] - T[1, 3]
+    out = np.empty_like(P)
+    out[:, 0] = T[0, 0] * dx + T[1, 0] * dy
+    out[:, 1] = T[0, 1] * dx + T[1, 1] * dy
+    return out
+
+
+def _apply(T: FloatArray, xy: ArrayLike) -> FloatArray:
+    """Maps points of the frame ``T`` (a rotation about z plus a translation) into the world."""
+    P = np.asarray(xy, dtype=float).reshape(-1, 2)
+    out = np.empty_like(P)
+    out[:, 0] = T[0, 0] * P[:, 0] + T[0, 1] * P[:, 1] + T[0, 3]
+    out[:, 1] = T[1, 0] * P[:, 0] + T[1, 1] * P[:, 1] + T[1, 3]
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,7 +167,7 @@ class HoleSpec:
         return depth
 
 
-def rotational_period(hole: HoleSpec, samples: int = 20000) -> float:
+def rotational_period(hole: HoleSpec, samples: int = 3000) -> float:
     """Smallest rotation that maps a hole's depth profile onto itself.
 
     Compares the depth at seeded random points with the depth at the same points rotated;
@@ -170,7 +194,7 @@ def rotational_period(hole: HoleSpec, samples: int = 20000) -> float:
     def symmetric_under(turn: float) -> bool:
         rotated = hole.depth_at(shapes.rotate(pts, turn))
         changed = np.count_nonzero(np.abs(rotated - base) > 1e-9)
-        return changed <= SYMMETRY_MISMATCH * in_hole
+        return bool(changed <= SYMMETRY_MISMATCH * in_hole)
 
     # Irrational-looking turns: only a round profile survives all three.
     if all(symmetric_under(t) for t in (0.5123, 1.7311, 2.9017)):
@@ -229,8 +253,7 @@ class PlacedHole:
         Returns:
             The points in the hole frame.
         """
-        R = self.T_world_hole[:2, :2]
-        return (np.asarray(xy, dtype=float) - self.T_world_hole[:2, 3]) @ R
+        return _inverse_apply(self.T_world_hole, xy)
 
     def to_world(self, xy: ArrayLike) -> FloatArray:
         """Maps hole-frame xy points into the world.
@@ -241,8 +264,7 @@ class PlacedHole:
         Returns:
             World points.
         """
-        R = self.T_world_hole[:2, :2]
-        return np.asarray(xy, dtype=float) @ R.T + self.T_world_hole[:2, 3]
+        return _apply(self.T_world_hole, xy)
 
     def world_outline(self) -> FloatArray:
         """The main outline in world xy."""
@@ -272,7 +294,7 @@ class Plate:
         Returns:
             Plate-frame points.
         """
-        return (np.asarray(xy, dtype=float) - self.T_world_plate[:2, 3]) @ self.T_world_plate[:2, :2]
+        return _inverse_apply(self.T_world_plate, xy)
 
     def contains(self, xy: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:
         """Which world points lie on the plate, at least ``margin`` inside its edge.
@@ -284,14 +306,18 @@ class Plate:
         Returns:
             ``(N,)`` booleans.
         """
-        local = self.to_plate(xy)
+        P = np.asarray(xy, dtype=float).reshape(-1, 2)
+        T = self.T_world_plate
+        dx = P[:, 0] - T[0, 3]
+        dy = P[:, 1] - T[1, 3]
         w, h = self.size_mm[0] / 2.0 - margin, self.size_mm[1] / 2.0 - margin
-        return (np.abs(local[:, 0]) <= w) & (np.abs(local[:, 1]) <= h)
+        inside = np.abs(T[0, 0] * dx + T[1, 0] * dy) <= w
+        inside &= np.abs(T[0, 1] * dx + T[1, 1] * dy) <= h
+        return inside
 
     def world_outline(self) -> FloatArray:
         """The plate rectangle in world xy."""
-        corners = shapes.rect(*self.size_mm)
-        return corners @ self.T_world_plate[:2, :2].T + self.T_world_plate[:2, 3]
+        return _apply(self.T_world_plate, shapes.rect(*self.size_mm))
 
 
 @dataclass(frozen=True, eq=False)
@@ -375,7 +401,9 @@ class Scene:
         label = np.full(len(Q), LABEL_TABLE, dtype=np.int32)
         for item in self.clutter:
             x0, y0, x1, y1 = item.bounds
-            near = np.flatnonzero((Q[:, 0] >= x0) & (Q[:, 0] <= x1) & (Q[:, 1] >= y0) & (Q[:, 1] <= y1))
+            near = np.flatnonzero(
+                (Q[:, 0] >= x0) & (Q[:, 0] <= x1) & (Q[:, 1] >= y0) & (Q[:, 1] <= y1)
+            )
             if near.size:
                 hit = near[shapes.points_in_polygon(Q[near], item.outline_mm)]
                 higher = hit[z[hit] < item.top_z]
@@ -389,7 +417,9 @@ class Scene:
         P = Q[on_plate]
         boxes = self._hole_boxes
         for hole, (x0, y0, x1, y1) in zip(self.holes, boxes, strict=True):
-            near = np.flatnonzero((P[:, 0] >= x0) & (P[:, 0] <= x1) & (P[:, 1] >= y0) & (P[:, 1] <= y1))
+            near = np.flatnonzero(
+                (P[:, 0] >= x0) & (P[:, 0] <= x1) & (P[:, 1] >= y0) & (P[:, 1] <= y1)
+            )
             if near.size == 0:
                 continue
             depth = hole.spec.depth_at(hole.to_hole(P[near]))
@@ -460,7 +490,11 @@ class _ShapeFile(_Strict):
 
     @model_validator(mode="after")
     def _one_shape(self) -> _ShapeFile:
-        given = [k for k in ("rect", "stadium", "circle", "polygon", "regular", "star") if getattr(self, k) is not None]
+        given = [
+            k
+            for k in ("rect", "stadium", "circle", "polygon", "regular", "star")
+            if getattr(self, k) is not None
+        ]
         if len(given) != 1:
             raise ValueError(
                 "give exactly one of rect, stadium, circle, polygon, regular, star"
@@ -522,18 +556,18 @@ class _RandomizeFile(_Strict):
 class _PlacementFile(_Strict):
     xy_mm: tuple[float, float] = (400.0, 0.0)
     yaw_deg: float = 0.0
-    randomize: _RandomizeFile = _RandomizeFile()
+    randomize: _RandomizeFile = Field(default_factory=_RandomizeFile)
 
 
 class _PlateFile(_Strict):
     size_mm: tuple[PositiveFloat, PositiveFloat]
     top_z_mm: PositiveFloat
-    placement: _PlacementFile = _PlacementFile()
+    placement: _PlacementFile = Field(default_factory=_PlacementFile)
 
 
 class _DefaultsFile(_Strict):
-    clearance_mm: float = Field(0.2, ge=0.1, le=0.3)
-    chamfer_mm: float = Field(0.35, ge=0.0, le=2.0)
+    clearance_mm: float = Field(default=0.2, ge=0.1, le=0.3)
+    chamfer_mm: float = Field(default=0.35, ge=0.0, le=2.0)
 
 
 class _ClutterFile(_Strict):
@@ -549,7 +583,7 @@ class _SceneFile(_Strict):
     description: str = ""
     table_z_mm: float = 0.0
     plate: _PlateFile
-    defaults: _DefaultsFile = _DefaultsFile()
+    defaults: _DefaultsFile = Field(default_factory=_DefaultsFile)
     holes: list[_HoleFile] = Field(min_length=1)
     clutter: list[_ClutterFile] = []
 
@@ -579,13 +613,17 @@ def load_scene(name_or_path: str | Path, seed: int = 0, randomize: bool = True) 
             names the file and the key path.
     """
     text_name = str(name_or_path)
-    path = SCENES_DIR / f"{text_name}.yaml" if text_name in builtin_scene_names() else Path(text_name)
+    path = (
+        SCENES_DIR / f"{text_name}.yaml" if text_name in builtin_scene_names() else Path(text_name)
+    )
     if not path.is_file():
         raise InputError(
-            f"unknown scene {text_name!r}: not a built-in ({', '.join(builtin_scene_names())}) nor a file"
+            f"unknown scene {text_name!r}: neither a built-in "
+            f"({', '.join(builtin_scene_names())}) nor a file"
         )
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        # The C loader when present: same safe subset, ten times faster on polygon lists.
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_SAFE_LOADER)
     except yaml.YAMLError as error:
         raise InputError(f"{path}: not valid YAML: {error}") from None
     except OSError as error:
@@ -593,7 +631,9 @@ def load_scene(name_or_path: str | Path, seed: int = 0, randomize: bool = True) 
     return scene_from_dict(data, source=str(path), seed=seed, randomize=randomize)
 
 
-def scene_from_dict(data: Any, source: str = "<scene>", seed: int = 0, randomize: bool = True) -> Scene:
+def scene_from_dict(
+    data: Any, source: str = "<scene>", seed: int = 0, randomize: bool = True
+) -> Scene:
     """Validates a parsed scene mapping and builds the scene.
 
     Args:
@@ -622,10 +662,10 @@ def _polygon(shape: _ShapeFile, where: str) -> FloatArray:
         poly = shapes.as_polygon(shape.build())
     except ValueError as error:
         raise InputError(f"{where}: {error}") from None
-    if shapes.area(poly) < 1e-6:
-        raise InputError(f"{where}: polygon has zero area")
     if shapes.is_self_intersecting(poly):
         raise InputError(f"{where}: polygon is self-intersecting")
+    if shapes.area(poly) < 1e-6:
+        raise InputError(f"{where}: polygon has zero area")
     return shapes.ensure_ccw(poly)
 
 
@@ -638,7 +678,9 @@ def _build_hole(spec: _HoleFile, defaults: _DefaultsFile, where: str) -> HoleSpe
         poly = _polygon(f.outline, f"{fwhere}.outline")
         if f.kind == "solid":
             if not shapes.polygon_inside(poly, outline):
-                raise InputError(f"{fwhere}.outline: solid feature {f.name!r} is not inside its hole outline")
+                raise InputError(
+                    f"{fwhere}.outline: solid feature {f.name!r} is not inside its hole outline"
+                )
             if f.depth_mm >= spec.depth_mm:
                 raise InputError(
                     f"{fwhere}.depth_mm: solid {f.name!r} top at {f.depth_mm} mm is not above the "
@@ -680,7 +722,11 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
     T_world_plate = geometry.make_transform(
         geometry.rot_z(plate_yaw), [px + jitter[0], py + jitter[1], plate_spec.top_z_mm]
     )
-    plate = Plate((float(plate_spec.size_mm[0]), float(plate_spec.size_mm[1])), float(plate_spec.top_z_mm), T_world_plate)
+    plate = Plate(
+        (float(plate_spec.size_mm[0]), float(plate_spec.size_mm[1])),
+        float(plate_spec.top_z_mm),
+        T_world_plate,
+    )
 
     names: dict[str, int] = {}
     placed: list[PlacedHole] = []
@@ -689,7 +735,9 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
     for i, h in enumerate(spec.holes):
         where = f"{source}: holes.{i}"
         if h.name in names:
-            raise InputError(f"{where}.name: duplicate hole name {h.name!r} (also holes.{names[h.name]})")
+            raise InputError(
+                f"{where}.name: duplicate hole name {h.name!r} (also holes.{names[h.name]})"
+            )
         names[h.name] = i
         hole = _build_hole(h, spec.defaults, where)
         yaw = math.radians(h.yaw_deg)
@@ -697,11 +745,14 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
         pts = np.vstack(in_plate)
         if np.any(np.abs(pts) > half):
             raise InputError(
-                f"{where}.at: hole {h.name!r} reaches within {HOLE_EDGE_MARGIN_MM} mm of the plate edge"
+                f"{where}.at: hole {h.name!r} reaches within {HOLE_EDGE_MARGIN_MM} mm "
+                "of the plate edge"
             )
         for j, other in enumerate(footprints):
             if any(shapes.polygons_intersect(a, b) for a in in_plate for b in other):
-                raise InputError(f"{where}: hole {h.name!r} overlaps holes.{j} ({spec.holes[j].name!r})")
+                raise InputError(
+                    f"{where}: hole {h.name!r} overlaps holes.{j} ({spec.holes[j].name!r})"
+                )
         footprints.append(in_plate)
         T_plate_hole = geometry.make_transform(geometry.rot_z(yaw), [h.at[0], h.at[1], 0.0])
         placed.append(PlacedHole(i, hole, T_world_plate @ T_plate_hole))

@@ -139,7 +139,10 @@ def polygon_inside(inner: ArrayLike, outer: ArrayLike) -> bool:
         for j in range(len(B)):
             p1, p2 = A[i], A[(i + 1) % len(A)]
             q1, q2 = B[j], B[(j + 1) % len(B)]
-            if _orient(q1, q2, p1) * _orient(q1, q2, p2) < 0 and _orient(p1, p2, q1) * _orient(p1, p2, q2) < 0:
+            if (
+                _orient(q1, q2, p1) * _orient(q1, q2, p2) < 0
+                and _orient(p1, p2, q1) * _orient(p1, p2, q2) < 0
+            ):
                 return False
     return True
 
@@ -219,18 +222,43 @@ def is_self_intersecting(poly: ArrayLike) -> bool:
     """
     P = np.asarray(poly, dtype=float)
     n = len(P)
-    edges = [(P[i], P[(i + 1) % n]) for i in range(n)]
-    lo = np.minimum(P, np.roll(P, -1, axis=0))
-    hi = np.maximum(P, np.roll(P, -1, axis=0))
-    for i in range(n):
-        for j in range(i + 1, n):
-            if j == i + 1 or (i == 0 and j == n - 1):
-                continue
-            if np.any(lo[i] > hi[j]) or np.any(lo[j] > hi[i]):
-                continue
-            if _segments_intersect(edges[i][0], edges[i][1], edges[j][0], edges[j][1]):
+    a, b = P, np.roll(P, -1, axis=0)
+    for i in range(n - 2):
+        # Edges i+2 .. n-1 (and not n-1 when i == 0): the non-adjacent ones after edge i.
+        j = np.arange(i + 2, n if i > 0 else n - 1)
+        if j.size == 0:
+            continue
+        p1, p2, q1, q2 = a[i], b[i], a[j], b[j]
+        d1 = _orient_many(q1, q2, p1)
+        d2 = _orient_many(q1, q2, p2)
+        d3 = _orient_many(p1, p2, q1)
+        d4 = _orient_many(p1, p2, q2)
+        if np.any((d1 * d2 < 0) & (d3 * d4 < 0)):
+            return True
+        # Touching or collinear overlap: an endpoint lying on the other segment.
+        eps = 1e-12
+        for d, pt, s0, s1 in ((d1, p1, q1, q2), (d2, p2, q1, q2)):
+            on = np.abs(d) < eps
+            if on.any() and np.any(_between(pt[None, :], s0[on], s1[on])):
+                return True
+        for d, pts in ((d3, q1), (d4, q2)):
+            on = np.abs(d) < eps
+            if on.any() and np.any(_between(pts[on], p1[None, :], p2[None, :])):
                 return True
     return False
+
+
+def _orient_many(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    a2, b2, c2 = np.atleast_2d(a), np.atleast_2d(b), np.atleast_2d(c)
+    return (b2[:, 0] - a2[:, 0]) * (c2[:, 1] - a2[:, 1]) - (b2[:, 1] - a2[:, 1]) * (
+        c2[:, 0] - a2[:, 0]
+    )
+
+
+def _between(c: FloatArray, a: FloatArray, b: FloatArray) -> NDArray[np.bool_]:
+    lo = np.minimum(a, b) - 1e-12
+    hi = np.maximum(a, b) + 1e-12
+    return np.all((c >= lo) & (c <= hi), axis=-1)
 
 
 def polygons_intersect(a: ArrayLike, b: ArrayLike) -> bool:
@@ -262,8 +290,10 @@ def offset_polygon(poly: ArrayLike, distance: float) -> FloatArray:
     """Moves every edge of a simple polygon outward by ``distance`` (inward if negative).
 
     Vertices move along their angle bisector (mitred joins), which is exact for the small
-    clearances this is used for. Outward mitres at very sharp corners are clipped to four
-    times the distance so a star tip does not grow a spike.
+    clearances this is used for. An edge too short to survive the offset (it would flip
+    direction) is collapsed by dropping its end vertex and offsetting again. Outward
+    mitres at very sharp corners are clipped to four times the distance so a star tip does
+    not grow a spike.
 
     Args:
         poly: Polygon vertices, any orientation.
@@ -279,10 +309,22 @@ def offset_polygon(poly: ArrayLike, distance: float) -> FloatArray:
     P = ensure_ccw(poly)
     if distance == 0.0:
         return P
-    prev_pts = np.roll(P, 1, axis=0)
-    next_pts = np.roll(P, -1, axis=0)
-    e_in = P - prev_pts
-    e_out = next_pts - P
+    while len(P) >= 3:
+        out = _mitre_offset(P, distance)
+        flipped = (
+            np.einsum("ij,ij->i", np.roll(P, -1, axis=0) - P, np.roll(out, -1, axis=0) - out) <= 0.0
+        )
+        if not flipped.any():
+            break
+        P = np.delete(P, (np.flatnonzero(flipped) + 1) % len(P), axis=0)
+    if len(P) < 3 or is_self_intersecting(out) or not is_ccw(out):
+        raise ValueError(f"offset by {distance:+.3f} mm folds the polygon")
+    return out
+
+
+def _mitre_offset(P: FloatArray, distance: float) -> FloatArray:
+    e_in = P - np.roll(P, 1, axis=0)
+    e_out = np.roll(P, -1, axis=0) - P
     e_in /= np.linalg.norm(e_in, axis=1, keepdims=True)
     e_out /= np.linalg.norm(e_out, axis=1, keepdims=True)
     # Outward normals of a counter-clockwise polygon point to the right of each edge.
@@ -293,10 +335,7 @@ def offset_polygon(poly: ArrayLike, distance: float) -> FloatArray:
     length = np.linalg.norm(miter, axis=1, keepdims=True)
     limit = 4.0
     clipped = np.where(length > limit, miter * (limit / np.maximum(length, 1e-12)), miter)
-    out = P + distance * clipped
-    if is_self_intersecting(out) or not is_ccw(out):
-        raise ValueError(f"offset by {distance:+.3f} mm folds the polygon")
-    return out
+    return P + distance * clipped
 
 
 def resample_boundary(poly: ArrayLike, spacing: float) -> FloatArray:
@@ -394,7 +433,9 @@ def regular_polygon(sides: int, circumradius: float, phase: float = 0.0) -> Floa
     return circumradius * np.column_stack([np.cos(t), np.sin(t)])
 
 
-def star(points: int, outer_radius: float, inner_radius: float, phase: float = math.pi / 2) -> FloatArray:
+def star(
+    points: int, outer_radius: float, inner_radius: float, phase: float = math.pi / 2
+) -> FloatArray:
     """Star polygon alternating outer and inner vertices.
 
     Args:

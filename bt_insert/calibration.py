@@ -1,0 +1,291 @@
+"""Hand-eye calibration of the wrist camera (eye in hand) with OpenCV.
+
+Input: the robot's tool poses ``T_base_tool`` at N stations and, at each, the pose of a
+calibration target seen by the camera, ``T_camera_target`` (e.g. from
+``cv2.solvePnP`` on a chessboard or ChArUco board). Output: ``T_tool_camera``, written
+into ``cell.T_tool_camera`` of the configuration.
+
+Pose files are YAML (or JSON) holding a list, optionally under a ``poses`` key, whose
+entries are each one of::
+
+    [[r00, r01, r02, tx], [r10, r11, r12, ty], [r20, r21, r22, tz], [0, 0, 0, 1]]
+    {xyzabc_deg: [x, y, z, a, b, c]}      # MELFA pose as the teach pendant shows it
+    {xyzabc: [x, y, z, a, b, c]}          # the same with a, b, c in radians
+    {rvec: [rx, ry, rz], tvec: [tx, ty, tz]}   # OpenCV rotation vector (rad) and mm
+
+Because the target stays put, ``T_base_tool_i @ T_tool_camera @ T_camera_target_i`` is the
+same for every station; its spread over the stations is reported as the residual.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from bt_insert.config import config_from_dict
+from bt_insert.errors import ConfigError, InputError
+from bt_insert.geometry import check_transform, compose, make_transform, transform_from_xyzabc
+
+METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
+MIN_STATIONS = 3
+# Motions that turn less than this carry no rotation axis worth the name.
+_MIN_MOTION_DEG = 2.0
+
+
+@dataclass(frozen=True)
+class HandEyeResult:
+    """Calibrated hand-eye transform and its residual.
+
+    Attributes:
+        T_tool_camera: Camera optical frame in the tool frame.
+        translation_spread_mm: RMS distance of the per-station target positions (in the
+            base frame) from their mean.
+        rotation_spread_deg: RMS angle of the per-station target orientations from their
+            mean.
+        stations: Number of stations used.
+    """
+
+    T_tool_camera: NDArray[np.float64]
+    translation_spread_mm: float
+    rotation_spread_deg: float
+    stations: int
+
+
+def _rotation_angle_deg(R: NDArray[np.float64]) -> float:
+    cosine = (float(np.trace(R)) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, cosine))))
+
+
+def _rotation_axis(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    norm = float(np.linalg.norm(axis))
+    return axis / norm if norm > 1e-12 else axis
+
+
+def _vector(value: Any, length: int, where: str) -> NDArray[np.float64]:
+    array = np.asarray(value, dtype=float)
+    if array.shape != (length,) or not np.all(np.isfinite(array)):
+        raise InputError(f"{where}: expected {length} finite numbers, got {value!r}")
+    return array
+
+
+def parse_pose(entry: Any, where: str) -> NDArray[np.float64]:
+    """Reads one pose entry of a pose file (see the module docstring for the forms).
+
+    Args:
+        entry: Parsed YAML value.
+        where: ``file: key[index]`` for error messages.
+
+    Returns:
+        The 4x4 transform.
+
+    Raises:
+        InputError: If the entry has none of the accepted forms.
+    """
+    try:
+        if isinstance(entry, dict):
+            if set(entry) == {"xyzabc_deg"}:
+                pose = _vector(entry["xyzabc_deg"], 6, where)
+                return transform_from_xyzabc(np.concatenate([pose[:3], np.radians(pose[3:])]))
+            if set(entry) == {"xyzabc"}:
+                return transform_from_xyzabc(_vector(entry["xyzabc"], 6, where))
+            if set(entry) == {"rvec", "tvec"}:
+                import cv2
+
+                R, _ = cv2.Rodrigues(_vector(entry["rvec"], 3, where))
+                return make_transform(R, _vector(entry["tvec"], 3, where))
+        elif isinstance(entry, list):
+            return check_transform(entry, where)
+    except (ValueError, TypeError) as error:
+        raise InputError(str(error)) from None
+    raise InputError(
+        f"{where}: expected a 4x4 matrix or a mapping with xyzabc_deg, xyzabc, or rvec and tvec"
+    )
+
+
+def load_poses(path: Path) -> list[NDArray[np.float64]]:
+    """Loads a pose file.
+
+    Args:
+        path: YAML or JSON file.
+
+    Returns:
+        The poses in file order.
+
+    Raises:
+        InputError: If the file cannot be read or an entry is malformed.
+    """
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise InputError(f"{path}: cannot read: {error.strerror or error}") from None
+    except yaml.YAMLError as error:
+        raise InputError(f"{path}: not valid YAML: {error}") from None
+    key = "poses"
+    if isinstance(data, dict) and set(data) == {key}:
+        data = data[key]
+    if not isinstance(data, list):
+        raise InputError(f"{path}: expected a list of poses (optionally under 'poses')")
+    return [parse_pose(entry, f"{path}: {key}[{index}]") for index, entry in enumerate(data)]
+
+
+def _check_motions(T_base_tool: Sequence[NDArray[np.float64]]) -> None:
+    axes = []
+    for first, second in itertools.combinations(T_base_tool, 2):
+        R = first[:3, :3].T @ second[:3, :3]
+        if _rotation_angle_deg(R) >= _MIN_MOTION_DEG:
+            axes.append(_rotation_axis(R))
+    if len(axes) >= 2:
+        singular = np.linalg.svd(np.asarray(axes), compute_uv=False)
+        if singular[1] / singular[0] > 0.1:
+            return
+    raise InputError(
+        "hand-eye calibration needs the tool to turn about at least two different axes "
+        f"(by {_MIN_MOTION_DEG} deg or more between two stations); these stations do not"
+    )
+
+
+def _mean_rotation(rotations: Sequence[NDArray[np.float64]]) -> NDArray[np.float64]:
+    U, _, Vt = np.linalg.svd(np.sum(rotations, axis=0))
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
+    return U @ D @ Vt
+
+
+def calibrate_hand_eye(
+    T_base_tool: Sequence[NDArray[np.float64]],
+    T_camera_target: Sequence[NDArray[np.float64]],
+    method: str = "tsai",
+) -> HandEyeResult:
+    """Solves ``AX = XB`` for the camera pose in the tool frame.
+
+    Args:
+        T_base_tool: Tool poses, one per station.
+        T_camera_target: Target poses in the camera frame, same stations and order.
+        method: One of :data:`METHODS`.
+
+    Returns:
+        The transform and its residual.
+
+    Raises:
+        InputError: On an unknown method, mismatched or too few stations, or stations
+            that do not determine the rotation.
+    """
+    import cv2
+
+    if method not in METHODS:
+        raise InputError(f"unknown hand-eye method {method!r}; choose from {', '.join(METHODS)}")
+    if len(T_base_tool) != len(T_camera_target):
+        raise InputError(
+            f"{len(T_base_tool)} robot poses but {len(T_camera_target)} target poses; "
+            "give one of each per station"
+        )
+    if len(T_base_tool) < MIN_STATIONS:
+        raise InputError(
+            f"hand-eye calibration needs at least {MIN_STATIONS} stations, got {len(T_base_tool)}"
+        )
+    _check_motions(T_base_tool)
+    flags = {
+        "tsai": cv2.CALIB_HAND_EYE_TSAI,
+        "park": cv2.CALIB_HAND_EYE_PARK,
+        "horaud": cv2.CALIB_HAND_EYE_HORAUD,
+        "andreff": cv2.CALIB_HAND_EYE_ANDREFF,
+        "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS,
+    }
+    R_cam, t_cam = cv2.calibrateHandEye(
+        [T[:3, :3] for T in T_base_tool],
+        [T[:3, 3].reshape(3, 1) for T in T_base_tool],
+        [T[:3, :3] for T in T_camera_target],
+        [T[:3, 3].reshape(3, 1) for T in T_camera_target],
+        method=flags[method],
+    )
+    T_tool_camera = make_transform(np.asarray(R_cam), np.ravel(t_cam))
+    targets = [
+        compose(base_tool, T_tool_camera, camera_target)
+        for base_tool, camera_target in zip(T_base_tool, T_camera_target, strict=True)
+    ]
+    positions = np.array([T[:3, 3] for T in targets])
+    spread_t = float(np.sqrt(np.mean(np.sum((positions - positions.mean(axis=0)) ** 2, axis=1))))
+    R_mean = _mean_rotation([T[:3, :3] for T in targets])
+    angles = [_rotation_angle_deg(R_mean.T @ T[:3, :3]) for T in targets]
+    return HandEyeResult(
+        T_tool_camera=T_tool_camera,
+        translation_spread_mm=spread_t,
+        rotation_spread_deg=float(np.sqrt(np.mean(np.square(angles)))),
+        stations=len(targets),
+    )
+
+
+def write_hand_eye(config_path: Path, T_tool_camera: NDArray[np.float64]) -> Path:
+    """Writes ``cell.T_tool_camera`` into a configuration file.
+
+    The file is validated before and after the change; the previous version is kept next
+    to it with a ``.bak`` suffix (comments are not preserved in the new file).
+
+    Args:
+        config_path: CELL.yaml to update.
+        T_tool_camera: The transform to store.
+
+    Returns:
+        Path of the backup.
+
+    Raises:
+        ConfigError: If the file is missing, not YAML, or invalid before or after.
+    """
+    try:
+        text = config_path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ConfigError(f"{config_path}: cannot read: {error.strerror or error}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{config_path}: not valid YAML: {error}") from None
+    config_from_dict(data, str(config_path))
+    data = data or {}
+    cell = data.setdefault("cell", {})
+    if not isinstance(cell, dict):
+        raise ConfigError(f"{config_path}: cell: must be a mapping")
+    cell["T_tool_camera"] = [[round(float(v), 6) for v in row] for row in T_tool_camera]
+    config_from_dict(data, str(config_path))
+    backup = config_path.with_name(config_path.name + ".bak")
+    backup.write_text(text, encoding="utf-8")
+    temporary = config_path.with_name(config_path.name + ".tmp")
+    temporary.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    os.replace(temporary, config_path)
+    return backup
+
+
+def calibrate_command(args: argparse.Namespace) -> int:
+    """``bt-insert cell calibrate --poses FILE --targets FILE --config CELL.yaml``.
+
+    Args:
+        args: ``poses``, ``targets``, ``config`` (paths) and ``method``.
+
+    Returns:
+        0.
+
+    Raises:
+        InputError: On unreadable or inconsistent pose files.
+        ConfigError: If CELL.yaml is invalid.
+    """
+    result = calibrate_hand_eye(load_poses(args.poses), load_poses(args.targets), args.method)
+    backup = write_hand_eye(args.config, result.T_tool_camera)
+    T = result.T_tool_camera
+    print(f"hand-eye ({args.method}, {result.stations} stations): T_tool_camera =")
+    for row in T:
+        print("  [" + ", ".join(f"{v:10.6f}" for v in row) + "]")
+    print(
+        f"residual: target position spread {result.translation_spread_mm:.3f} mm RMS, "
+        f"orientation spread {result.rotation_spread_deg:.3f} deg RMS"
+    )
+    print(f"written to {args.config} (cell.T_tool_camera); previous file kept as {backup}")
+    return 0

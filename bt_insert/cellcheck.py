@@ -1,0 +1,359 @@
+"""``bt-insert cell ...``: check a real cell's configuration and reach its devices.
+
+``bt-insert cell check CELL.yaml`` validates the file and the settings that only make
+sense together (per-cycle step limit against the motion limits, camera mode, peg views,
+force-torque bus). With ``--connect`` it then reaches each device in turn — the MELFA
+controller (null-command handshake, Mxt left running), the RFT sensor (one reading) and
+the RealSense camera (one frame set) — and reports what answered.
+
+Exit codes of ``cell check``: 0 no error, 1 an error was found, 2 the file is invalid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from bt_insert.calibration import METHODS, calibrate_command
+from bt_insert.cell import WallClock
+from bt_insert.config import CellConfig, Config, load_config
+from bt_insert.errors import BtInsertError, ConfigError
+from bt_insert.geometry import xyzabc_from_transform
+from bt_insert.melfa_program import melfa_program_command
+
+Level = Literal["ok", "warn", "error"]
+
+# Stream modes of the D435 at the resolution the perception thresholds assume.
+D435_FPS_AT_1280X720 = (6, 15, 30)
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One line of the check report.
+
+    Attributes:
+        level: ok, warn or error.
+        subject: What was checked (config, robot, motion, ft, camera, hand-eye, peg).
+        message: What was found, naming the configuration key when there is one.
+    """
+
+    level: Level
+    subject: str
+    message: str
+
+    def line(self) -> str:
+        """The report line."""
+        return f"{self.level:<5} {self.subject:<8} {self.message}"
+
+
+def _robot_findings(config: Config) -> list[Finding]:
+    robot = config.cell.robot
+    cycle = robot.cycle_time_s
+    findings = [
+        Finding(
+            "ok",
+            "robot",
+            f"MELFA {robot.controller}-type controller at {robot.address}:{robot.port}, "
+            f"{cycle * 1e3:.1f} ms cycle; the robot program opens ENET:{robot.pc_address}",
+        )
+    ]
+    linear = config.motion.max_velocity_mm_s * cycle
+    if linear > robot.max_step_mm:
+        findings.append(
+            Finding(
+                "error",
+                "motion",
+                f"motion.max_velocity_mm_s {config.motion.max_velocity_mm_s} moves "
+                f"{linear:.3f} mm per cycle, more than cell.robot.max_step_mm "
+                f"{robot.max_step_mm}: fast setpoints would be refused",
+            )
+        )
+    angular = math.degrees(config.motion.max_angular_velocity_rad_s * cycle)
+    if angular > robot.max_step_deg:
+        findings.append(
+            Finding(
+                "error",
+                "motion",
+                f"motion.max_angular_velocity_rad_s {config.motion.max_angular_velocity_rad_s} "
+                f"turns {angular:.3f} deg per cycle, more than cell.robot.max_step_deg "
+                f"{robot.max_step_deg}: fast setpoints would be refused",
+            )
+        )
+    if len(findings) == 1:
+        findings.append(
+            Finding(
+                "ok",
+                "motion",
+                f"at most {linear:.3f} mm and {angular:.3f} deg per cycle, within "
+                f"cell.robot.max_step_mm {robot.max_step_mm} / max_step_deg {robot.max_step_deg}",
+            )
+        )
+    return findings
+
+
+def _ft_findings(config: Config) -> list[Finding]:
+    ft = config.cell.ft
+    if ft.interface == "virtual":
+        return [
+            Finding(
+                "error",
+                "ft",
+                "cell.ft.interface is 'virtual', which only reaches the simulated sensor; "
+                "use the bus of the real sensor (e.g. socketcan)",
+            )
+        ]
+    return [
+        Finding(
+            "ok",
+            "ft",
+            f"Robotous {ft.model} on {ft.interface}:{ft.channel} at {ft.bitrate} bit/s, "
+            f"{ft.rate_hz} Hz, host id 0x{ft.host_id:02X}",
+        )
+    ]
+
+
+def _camera_findings(config: Config) -> list[Finding]:
+    camera = config.cell.camera
+    which = f"serial {camera.serial}" if camera.serial else "the single connected device"
+    summary = f"RealSense ({which}), {camera.width}x{camera.height} at {camera.fps} fps"
+    if (camera.width, camera.height) != (1280, 720):
+        return [
+            Finding(
+                "warn",
+                "camera",
+                f"{summary}: the perception thresholds assume 1280x720 (cell.camera.width/height)",
+            )
+        ]
+    if camera.fps not in D435_FPS_AT_1280X720:
+        return [
+            Finding(
+                "error",
+                "camera",
+                f"{summary}: a D435 streams 1280x720 at {D435_FPS_AT_1280X720} fps "
+                "(cell.camera.fps)",
+            )
+        ]
+    return [Finding("ok", "camera", summary)]
+
+
+def _hand_eye_findings(cell: CellConfig) -> list[Finding]:
+    T = cell.hand_eye
+    tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(T[2, 2])))))
+    summary = (
+        f"camera at ({T[0, 3]:.1f}, {T[1, 3]:.1f}, {T[2, 3]:.1f}) mm in the tool frame, "
+        f"optical axis {tilt:.1f} deg from the tool axis"
+    )
+    if np.allclose(T, Config().cell.hand_eye):
+        return [
+            Finding(
+                "warn",
+                "hand-eye",
+                f"{summary}: cell.T_tool_camera is the built-in placeholder; "
+                "run `bt-insert cell calibrate`",
+            )
+        ]
+    return [Finding("ok", "hand-eye", summary)]
+
+
+def _peg_findings(config: Config) -> list[Finding]:
+    peg = config.views.peg
+    if peg.source == "camera":
+        return [
+            Finding(
+                "error",
+                "peg",
+                "views.peg.source is 'camera' but the real cell has no peg camera; use "
+                "source: files with cross_section and angled images",
+            )
+        ]
+    findings = []
+    for key, path in (("cross_section", peg.cross_section), ("angled", peg.angled)):
+        assert path is not None  # PegViewsConfig requires both for source 'files'.
+        if path.is_file():
+            findings.append(Finding("ok", "peg", f"views.peg.{key}: {path}"))
+        else:
+            findings.append(Finding("error", "peg", f"views.peg.{key}: no file {path.resolve()}"))
+    return findings
+
+
+def _detection_findings(config: Config) -> list[Finding]:
+    detection = config.detection
+    if detection.segmenter == "classical":
+        return []
+    if detection.weights is None or not detection.weights.exists():
+        where = "not set" if detection.weights is None else f"{detection.weights} not found"
+        return [
+            Finding(
+                "error",
+                "config",
+                f"detection.segmenter {detection.segmenter!r} needs detection.weights ({where})",
+            )
+        ]
+    return [Finding("ok", "config", f"{detection.segmenter} weights {detection.weights}")]
+
+
+def check_cell(config: Config) -> list[Finding]:
+    """Checks the settings of a real cell without touching any device.
+
+    Args:
+        config: The loaded configuration.
+
+    Returns:
+        Findings in report order.
+    """
+    findings: list[Finding] = []
+    if config.cell.kind != "real":
+        findings.append(
+            Finding("warn", "config", "cell.kind is 'sim': `bt-insert run --cell` needs 'real'")
+        )
+    findings += _robot_findings(config)
+    findings += _ft_findings(config)
+    findings += _camera_findings(config)
+    findings += _hand_eye_findings(config.cell)
+    findings += _peg_findings(config)
+    findings += _detection_findings(config)
+    return findings
+
+
+def _reach_robot(config: Config) -> Finding:
+    from bt_insert.drivers.melfa import MelfaRobot
+
+    robot = MelfaRobot(config.cell.robot)
+    robot.connect()
+    try:
+        pose = xyzabc_from_transform(robot.read_pose())
+    finally:
+        robot.close(send_end=False)
+    x, y, z = pose[:3]
+    a, b, c = np.degrees(pose[3:])
+    lo, hi = config.motion.workspace.min_mm, config.motion.workspace.max_mm
+    inside = all(low <= v <= high for low, v, high in zip(lo, (x, y, z), hi, strict=True))
+    where = "" if inside else " (outside motion.workspace)"
+    return Finding(
+        "ok" if inside else "warn",
+        "robot",
+        f"controller {robot.endpoint} answered: tool at ({x:.1f}, {y:.1f}, {z:.1f}) mm, "
+        f"abc ({a:.1f}, {b:.1f}, {c:.1f}) deg{where}; Mxt left running",
+    )
+
+
+def _reach_ft(config: Config) -> Finding:
+    from bt_insert.drivers.rft import RFTSensor
+
+    sensor = RFTSensor.from_config(
+        config.cell.ft, WallClock(), stale_periods=config.safety.stale_periods, threaded=True
+    )
+    try:
+        wrench = sensor.read_once()
+    finally:
+        sensor.close()
+    force = ", ".join(f"{v:.2f}" for v in wrench.force)
+    torque = ", ".join(f"{v:.3f}" for v in wrench.torque)
+    overload = f", overload {'/'.join(wrench.overload)}" if wrench.overload else ""
+    return Finding(
+        "warn" if wrench.overload else "ok",
+        "ft",
+        f"{config.cell.ft.model} answered: F ({force}) N, T ({torque}) N m{overload}",
+    )
+
+
+def _reach_camera(config: Config) -> Finding:
+    from bt_insert.drivers.realsense import PyRealSenseSource
+
+    source = PyRealSenseSource(config.cell.camera)
+    try:
+        frames = source.next_frames()
+    finally:
+        source.close()
+    k = source.intrinsics
+    valid = float(np.count_nonzero(frames.depth_raw)) / frames.depth_raw.size
+    return Finding(
+        "ok",
+        "camera",
+        f"RealSense answered: {k.width}x{k.height}, fx {k.fx:.1f} fy {k.fy:.1f} "
+        f"cx {k.cx:.1f} cy {k.cy:.1f}, depth unit {source.depth_scale_m * 1e3:g} mm, "
+        f"{valid:.0%} of pixels with depth",
+    )
+
+
+def connect_devices(config: Config) -> list[Finding]:
+    """Reaches each device in turn; a failure is reported and the next device is tried.
+
+    Args:
+        config: The loaded configuration.
+
+    Returns:
+        One finding per device: robot, force-torque sensor, camera.
+    """
+    probes: list[tuple[str, Callable[[Config], Finding]]] = [
+        ("robot", _reach_robot),
+        ("ft", _reach_ft),
+        ("camera", _reach_camera),
+    ]
+    findings = []
+    for subject, probe in probes:
+        try:
+            findings.append(probe(config))
+        except (BtInsertError, OSError) as error:
+            findings.append(Finding("error", subject, str(error)))
+    return findings
+
+
+def cell_check_command(args: argparse.Namespace) -> int:
+    """``bt-insert cell check CELL.yaml [--connect]``.
+
+    Args:
+        args: ``cell`` (path) and ``connect`` (bool).
+
+    Returns:
+        0 without errors, 1 when a check failed, 2 when the file is invalid.
+    """
+    try:
+        config = load_config(args.cell)
+    except ConfigError as error:
+        for line in str(error).splitlines():
+            print(Finding("error", "config", line).line())
+        return 2
+    findings = [Finding("ok", "config", f"{args.cell} is a valid configuration")]
+    findings += check_cell(config)
+    if args.connect:
+        findings += connect_devices(config)
+    for finding in findings:
+        print(finding.line())
+    return 1 if any(finding.level == "error" for finding in findings) else 0
+
+
+def add_cell_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Adds ``cell check``, ``cell melfa-program`` and ``cell calibrate`` to the CLI.
+
+    Args:
+        commands: The sub-parsers of ``bt-insert``.
+    """
+    cell = commands.add_parser("cell", help="real cell: check, robot program, calibration")
+    sub = cell.add_subparsers(dest="cell_command", required=True)
+
+    check = sub.add_parser("check", help="validate CELL.yaml and optionally reach the devices")
+    check.add_argument("cell", type=Path, help="CELL.yaml")
+    check.add_argument("--connect", action="store_true", help="reach each device in turn")
+    check.set_defaults(handler=cell_check_command)
+
+    program = sub.add_parser("melfa-program", help="print the MELFA-BASIC program with Mxt")
+    program.add_argument("config", type=Path, nargs="?", default=None, help="CELL.yaml")
+    program.add_argument("--pc-address", default=None, help="IP of this PC (ENET:...)")
+    program.add_argument("--filter-ms", type=int, default=None, help="Mxt filter time constant")
+    program.set_defaults(handler=melfa_program_command)
+
+    calibrate = sub.add_parser("calibrate", help="hand-eye calibration into CELL.yaml")
+    calibrate.add_argument("--poses", type=Path, required=True, help="robot poses T_base_tool")
+    calibrate.add_argument(
+        "--targets", type=Path, required=True, help="target poses T_camera_target"
+    )
+    calibrate.add_argument("--config", type=Path, required=True, help="CELL.yaml to update")
+    calibrate.add_argument("--method", choices=sorted(METHODS), default="tsai")
+    calibrate.set_defaults(handler=calibrate_command)

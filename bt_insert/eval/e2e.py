@@ -1,0 +1,505 @@
+"""The end-to-end benchmark: the full insertion tree on every (placement, peg) pair.
+
+A *placement* is one seeded random pose of the scene's plate (``sim.seed``); for every
+placement, each hole's mating peg is held in turn and the whole tree runs in lockstep
+simulation with the realistic sensor noise, as in the paper's 12 placements x 5 pegs.
+
+Every attempt is judged against the simulator's truth, not the executive's belief: the
+hole an attempt went to is the scene hole nearest its target, and its yaw is right when
+the peg's footprint matches the hole's outline modulo the hole's rotational symmetry. An
+episode succeeds when the executive reports an insertion into the mating hole. Failed
+attempts are attributed to one cause:
+
+* ``identification``: the attempt went to another hole (or to no hole at all);
+* ``yaw``: the right hole at a wrong yaw;
+* ``spiral``: the right hole and yaw, but approach, contact or the spiral search failed;
+* ``safety``: a safety rule halted motion;
+* ``detection``: no attempt was made at all (no candidate hole survived perception).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import sys
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from bt_insert.config import Config, with_overrides
+from bt_insert.errors import InputError
+from bt_insert.records import AttemptRecord
+from bt_insert.sim.scene import Scene, load_scene
+
+CAUSES = ("identification", "yaw", "spiral", "safety", "detection")
+YAW_TOLERANCE_DEG = 20.0
+"""A yaw this close to a mating yaw counts as right: rotation hypotheses are 90 degrees apart."""
+HOLE_REACH_MARGIN_MM = 5.0
+"""An attempt targets a hole when its target lies within the hole's radius plus this."""
+PLACEMENT_SEED_STRIDE = 1000
+"""Placement ``p`` of a run with ``--seed S`` uses ``sim.seed = S * stride + p``."""
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One (placement, peg) pair of the benchmark.
+
+    Attributes:
+        index: Position in the run (results are ordered by it).
+        placement: Placement number, 0-based.
+        seed: ``sim.seed`` of the placement.
+        peg: Name of the hole whose mating peg is held.
+    """
+
+    index: int
+    placement: int
+    seed: int
+    peg: str
+
+    @property
+    def folder(self) -> str:
+        """Sub-folder of the episode's files."""
+        return f"p{self.placement:02d}-{self.peg}"
+
+
+@dataclass(frozen=True)
+class AttemptVerdict:
+    """One attempt judged against the simulator's truth.
+
+    Attributes:
+        hole: Scene hole the attempt went to, None when it was near no hole.
+        yaw_rank: Rank of the yaw hypothesis tried.
+        yaw_error_deg: Distance of the peg yaw from the nearest mating yaw of that hole.
+        outcome: The executive's outcome of the attempt.
+        cause: Failure cause (one of :data:`CAUSES`), None when it inserted into the mate.
+    """
+
+    hole: str | None
+    yaw_rank: int
+    yaw_error_deg: float | None
+    outcome: str
+    cause: str | None
+
+
+@dataclass
+class EpisodeSummary:
+    """One episode, judged.
+
+    Attributes:
+        placement: Placement number.
+        seed: ``sim.seed``.
+        peg: Peg held.
+        outcome: Executive's outcome (``inserted``, ``not_inserted``, ``safety_abort``).
+        success: Inserted into the mating hole.
+        first_attempt: Inserted into the mating hole on the first attempt.
+        attempts: Every attempt, judged.
+        first_cause: Cause of the first attempt's failure, None when it succeeded.
+        final_cause: Cause of the episode's failure after the retries, None on success.
+        clock_s: Episode duration on the simulated clock.
+        reason: Executive's one-line reason.
+    """
+
+    placement: int
+    seed: int
+    peg: str
+    outcome: str
+    success: bool
+    first_attempt: bool
+    attempts: list[AttemptVerdict]
+    first_cause: str | None
+    final_cause: str | None
+    clock_s: float
+    reason: str
+    wall_s: float = field(default=0.0, compare=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dictionary (without the wall time, which differs run to run)."""
+        data = asdict(self)
+        data.pop("wall_s")
+        return data
+
+
+def yaw_error_deg(peg_yaw: float, hole_yaw: float, symmetry: float) -> float:
+    """Distance of a peg yaw from the nearest yaw that mates a hole.
+
+    Args:
+        peg_yaw: World yaw of the peg frame, radians.
+        hole_yaw: World yaw of the hole frame, radians.
+        symmetry: Rotational period of the hole, radians (0 = round, 2 pi = keyed).
+
+    Returns:
+        The error in degrees, in [0, 180]; always 0 for a round hole.
+    """
+    if symmetry <= 0.0:
+        return 0.0
+    offset = math.remainder(peg_yaw - hole_yaw, symmetry)
+    return abs(math.degrees(offset))
+
+
+def nearest_hole(scene: Scene, xy: Sequence[float]) -> str | None:
+    """The scene hole whose opening a point is aimed at.
+
+    Args:
+        scene: The scene.
+        xy: World point, mm.
+
+    Returns:
+        The nearest hole's name when the point lies within its radius plus
+        :data:`HOLE_REACH_MARGIN_MM`, else None.
+    """
+    best, best_distance = None, math.inf
+    for hole in scene.holes:
+        distance = math.hypot(float(xy[0]) - hole.xy[0], float(xy[1]) - hole.xy[1])
+        if distance < best_distance and distance <= hole.spec.radius + HOLE_REACH_MARGIN_MM:
+            best, best_distance = hole.name, distance
+    return best
+
+
+def judge_attempt(
+    attempt: AttemptRecord, scene: Scene, peg: str, grasp_yaw: float = 0.0
+) -> AttemptVerdict:
+    """Judges one attempt against the scene's truth.
+
+    Args:
+        attempt: The executive's record.
+        scene: The true scene of the episode.
+        peg: Name of the mating hole of the peg held.
+        grasp_yaw: Yaw of the peg in the gripper, radians.
+
+    Returns:
+        The verdict.
+    """
+    hole_name = nearest_hole(scene, attempt.target_xyz[:2])
+    error = None
+    if hole_name is not None:
+        hole = scene.hole(hole_name)
+        error = yaw_error_deg(attempt.world_yaw + grasp_yaw, hole.yaw, hole.spec.symmetry)
+    if attempt.outcome == "safety":
+        cause: str | None = "safety"
+    elif hole_name != peg:
+        cause = "identification"
+    elif attempt.outcome == "inserted":
+        cause = None
+    elif error is not None and error > YAW_TOLERANCE_DEG:
+        cause = "yaw"
+    else:
+        cause = "spiral"
+    return AttemptVerdict(
+        hole_name,
+        attempt.yaw_rank,
+        None if error is None else round(error, 3),
+        attempt.outcome,
+        cause,
+    )
+
+
+def final_cause(verdicts: Sequence[AttemptVerdict], outcome: str, peg: str) -> str:
+    """Why an episode that did not succeed failed, after all its retries.
+
+    Args:
+        verdicts: Judged attempts in order.
+        outcome: Executive's episode outcome.
+        peg: Mating hole of the peg.
+
+    Returns:
+        One of :data:`CAUSES`: safety when any safety rule fired, detection without
+        attempts, identification when no attempt reached the mating hole, yaw when every
+        attempt there had a wrong yaw, else spiral.
+    """
+    if outcome == "safety_abort" or any(v.cause == "safety" for v in verdicts):
+        return "safety"
+    if not verdicts:
+        return "detection"
+    on_mate = [v for v in verdicts if v.hole == peg]
+    if not on_mate:
+        return "identification"
+    if all(v.cause == "yaw" for v in on_mate):
+        return "yaw"
+    return "spiral"
+
+
+def episode_specs(
+    scene_name: str, placements: int, seed: int, pegs: Sequence[str] | None = None
+) -> list[EpisodeSpec]:
+    """The (placement, peg) pairs of a run, placement-major.
+
+    Args:
+        scene_name: Built-in scene or YAML file.
+        placements: Number of placements (>= 1).
+        seed: Run seed.
+        pegs: Pegs to hold (hole names); every hole of the scene when None.
+
+    Returns:
+        The episode specs.
+
+    Raises:
+        InputError: For a bad scene, count or peg name.
+    """
+    if placements < 1:
+        raise InputError(f"--placements must be >= 1, got {placements}")
+    scene = load_scene(scene_name, seed=seed, randomize=False)
+    names = [h.name for h in scene.holes]
+    chosen = list(pegs) if pegs else names
+    unknown = [p for p in chosen if p not in names]
+    if unknown:
+        raise InputError(
+            f"--peg: scene {scene.name!r} has no holes {unknown} (holes: {', '.join(names)})"
+        )
+    specs: list[EpisodeSpec] = []
+    for placement in range(placements):
+        for peg in chosen:
+            specs.append(
+                EpisodeSpec(len(specs), placement, seed * PLACEMENT_SEED_STRIDE + placement, peg)
+            )
+    return specs
+
+
+def episode_config(base: Config, scene_name: str, spec: EpisodeSpec, scorer: str) -> Config:
+    """The configuration of one episode.
+
+    Args:
+        base: Configuration to start from.
+        scene_name: Scene.
+        spec: The episode.
+        scorer: ``scoring.scorer``.
+
+    Returns:
+        ``base`` with the scene, peg, seed, scorer and the realistic noise profile set.
+    """
+    return with_overrides(
+        base,
+        {
+            "sim.scene": scene_name,
+            "sim.peg": spec.peg,
+            "sim.seed": spec.seed,
+            "sim.noise": "realistic",
+            "scoring.scorer": scorer,
+            "cell.kind": "sim",
+        },
+        source="eval e2e",
+    )
+
+
+def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
+    """Runs and judges one episode.
+
+    Args:
+        config: The episode's configuration (see :func:`episode_config`).
+        spec: The episode.
+        out_dir: Folder for the episode's files.
+
+    Returns:
+        The judged episode.
+    """
+    from bt_insert.runner import run_episode
+
+    wall0 = time.perf_counter()
+    result = run_episode(config, out_dir)
+    scene = load_scene(config.sim.scene, seed=config.sim.seed)
+    grasp_yaw = math.radians(config.sim.peg_grasp_yaw_deg)
+    verdicts = [judge_attempt(a, scene, spec.peg, grasp_yaw) for a in result.attempts]
+    outcome = result.outcome.name.lower()
+    success = outcome == "inserted" and any(v.cause is None for v in verdicts)
+    first = success and verdicts[0].cause is None
+    first_cause = None if first else (verdicts[0].cause if verdicts else "detection")
+    return EpisodeSummary(
+        placement=spec.placement,
+        seed=spec.seed,
+        peg=spec.peg,
+        outcome=outcome,
+        success=success,
+        first_attempt=first,
+        attempts=verdicts,
+        first_cause=first_cause,
+        final_cause=None if success else final_cause(verdicts, outcome, spec.peg),
+        clock_s=round(result.clock_s, 4),
+        reason=result.reason,
+        wall_s=time.perf_counter() - wall0,
+    )
+
+
+def _run_in_worker(job: tuple[dict[str, Any], EpisodeSpec, str]) -> tuple[int, EpisodeSummary]:
+    # Configurations cross the process boundary as plain data and are revalidated here.
+    from bt_insert.config import config_from_dict
+
+    data, spec, folder = job
+    return spec.index, run_one(config_from_dict(data, "eval e2e"), spec, Path(folder))
+
+
+def summarise(episodes: Sequence[EpisodeSummary]) -> dict[str, Any]:
+    """The benchmark's numbers from judged episodes.
+
+    Args:
+        episodes: Judged episodes.
+
+    Returns:
+        Counts, rates, per-connector counts, failure breakdowns and mean simulated times.
+    """
+    n = len(episodes)
+    first = sum(e.first_attempt for e in episodes)
+    retries = sum(e.success for e in episodes)
+    per_connector: dict[str, dict[str, Any]] = {}
+    for e in episodes:
+        entry = per_connector.setdefault(
+            e.peg, {"episodes": 0, "first_attempt": 0, "with_retries": 0, "failures": Counter()}
+        )
+        entry["episodes"] += 1
+        entry["first_attempt"] += e.first_attempt
+        entry["with_retries"] += e.success
+        if e.final_cause is not None:
+            entry["failures"][e.final_cause] += 1
+    for entry in per_connector.values():
+        entry["failures"] = {
+            cause: entry["failures"][cause] for cause in CAUSES if entry["failures"][cause]
+        }
+    first_causes = Counter(e.first_cause for e in episodes if e.first_cause is not None)
+    final_causes = Counter(e.final_cause for e in episodes if e.final_cause is not None)
+    attempt_causes = Counter(a.cause for e in episodes for a in e.attempts if a.cause is not None)
+    inserted = [e.clock_s for e in episodes if e.success]
+    return {
+        "n_episodes": n,
+        "first_attempt_success": first,
+        "success_with_retries": retries,
+        "first_attempt_rate": round(first / n, 4) if n else 0.0,
+        "with_retries_rate": round(retries / n, 4) if n else 0.0,
+        "per_connector": per_connector,
+        "failure_breakdown": {
+            "first_attempt": {c: first_causes[c] for c in CAUSES},
+            "after_retries": {c: final_causes[c] for c in CAUSES},
+            "failed_attempts": {c: attempt_causes[c] for c in CAUSES},
+        },
+        "mean_attempts": round(sum(len(e.attempts) for e in episodes) / n, 3) if n else 0.0,
+        "mean_sim_time_s": round(sum(e.clock_s for e in episodes) / n, 3) if n else 0.0,
+        "mean_sim_time_inserted_s": round(sum(inserted) / len(inserted), 3) if inserted else None,
+    }
+
+
+def format_report(results: dict[str, Any]) -> str:
+    """Terminal summary of an end-to-end run.
+
+    Args:
+        results: The dictionary written to ``results.json``.
+
+    Returns:
+        A few lines: totals, one line per connector, failure causes.
+    """
+    n = results["n_episodes"]
+    first, retries = results["first_attempt_success"], results["success_with_retries"]
+    lines = [
+        f"first attempt: {first}/{n} ({100 * results['first_attempt_rate']:.1f} %)",
+        f"with retries:  {retries}/{n} ({100 * results['with_retries_rate']:.1f} %)",
+    ]
+    for name, entry in results["per_connector"].items():
+        lines.append(
+            f"  {name:<12} first {entry['first_attempt']}/{entry['episodes']}  "
+            f"retries {entry['with_retries']}/{entry['episodes']}"
+        )
+    for series, counts in results["failure_breakdown"].items():
+        listed = ", ".join(f"{cause} {count}" for cause, count in counts.items() if count) or "none"
+        lines.append(f"failures ({series.replace('_', ' ')}): {listed}")
+    lines.append(
+        f"mean simulated time per insertion: {results['mean_sim_time_s']:.2f} s; "
+        f"wall {results['run']['wall_s']:.1f} s with {results['run']['workers']} worker(s)"
+    )
+    return "\n".join(lines)
+
+
+def run_e2e(
+    out_dir: str | Path,
+    *,
+    scene: str = "nuc-backpanel",
+    placements: int = 12,
+    seed: int = 0,
+    scorer: str = "default",
+    workers: int = 1,
+    pegs: Sequence[str] | None = None,
+    base: Config | None = None,
+    progress: bool = True,
+) -> tuple[dict[str, Any], dict[str, Path]]:
+    """The ``bt-insert eval e2e`` command: run every episode, judge, write results and figures.
+
+    Episodes are independent and seeded, so the results do not depend on ``workers``.
+
+    Args:
+        out_dir: Output folder: ``results.json``, the figures, one sub-folder per episode.
+        scene: Built-in scene or YAML file.
+        placements: Number of random plate placements.
+        seed: Run seed (placement seeds derive from it).
+        scorer: ``default``, ``vlm`` or ``remote``.
+        workers: Processes running episodes side by side.
+        pegs: Pegs to hold; every hole of the scene when None.
+        base: Configuration to start from; defaults when None.
+        progress: Show a progress bar on stderr.
+
+    Returns:
+        The results dictionary and the files written by role.
+
+    Raises:
+        InputError: For a bad scene, peg, count or scorer.
+    """
+    from bt_insert.eval.figures import plot_failure_breakdown, plot_success_by_connector
+
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}")
+    if scorer not in ("default", "vlm", "remote"):
+        raise InputError(f"--scorer: unknown scorer {scorer!r}, expected default, vlm or remote")
+    base = base or Config()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    specs = episode_specs(scene, placements, seed, pegs)
+    configs = [episode_config(base, scene, spec, scorer) for spec in specs]
+    folders = [out / "episodes" / spec.folder for spec in specs]
+    wall0 = time.perf_counter()
+    episodes: list[EpisodeSummary | None] = [None] * len(specs)
+    with tqdm(
+        total=len(specs), desc="e2e", unit="episode", file=sys.stderr, disable=not progress
+    ) as bar:
+        if workers == 1:
+            for spec, config, folder in zip(specs, configs, folders, strict=True):
+                bar.set_postfix_str(spec.folder)
+                episodes[spec.index] = run_one(config, spec, folder)
+                bar.update(1)
+        else:
+            jobs = [
+                (c.model_dump(mode="json"), s, str(f))
+                for c, s, f in zip(configs, specs, folders, strict=True)
+            ]
+            # Spawned workers: the parent may hold threads (py_trees, CAN) that fork would copy.
+            context = multiprocessing.get_context("spawn")
+            with context.Pool(min(workers, len(jobs))) as pool:
+                for index, summary in pool.imap_unordered(_run_in_worker, jobs):
+                    episodes[index] = summary
+                    bar.update(1)
+    judged = [e for e in episodes if e is not None]
+    results = {
+        "scene": scene,
+        "placements": placements,
+        "seed": seed,
+        "scorer": scorer,
+        "noise": "realistic",
+        **summarise(judged),
+        "episodes": [e.to_dict() for e in judged],
+        "run": {"workers": workers, "wall_s": round(time.perf_counter() - wall0, 2)},
+    }
+    files: dict[str, Path] = {"results": out / "results.json"}
+    files["results"].write_text(json.dumps(results, indent=2), encoding="utf-8")
+    per = results["per_connector"]
+    files["success_by_connector"] = plot_success_by_connector(
+        {k: v["first_attempt"] for k, v in per.items()},
+        {k: v["with_retries"] for k, v in per.items()},
+        {k: v["episodes"] for k, v in per.items()},
+        out / "success_by_connector.png",
+    )
+    breakdown = results["failure_breakdown"]
+    files["failure_breakdown"] = plot_failure_breakdown(
+        {"first attempt": breakdown["first_attempt"], "after retries": breakdown["after_retries"]},
+        CAUSES,
+        out / "failure_breakdown.png",
+    )
+    return results, files

@@ -1,0 +1,184 @@
+"""Figures of the evaluations, drawn with matplotlib's Agg canvas (no display needed).
+
+Figures are built on :class:`matplotlib.figure.Figure` directly rather than through
+``pyplot``, so no global backend state is touched and nothing needs closing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch, Rectangle
+
+from bt_insert.eval.matching import CategoryResult
+
+RANK_COLOURS = ("#1b7837", "#7fbf7b", "#d9f0d3")
+"""Cell shading of the top-1, top-2 and top-3 holes of a peg's ranking."""
+FIRST_COLOUR = "#4393c3"
+RETRY_COLOUR = "#f4a582"
+
+
+def plot_confusion(result: CategoryResult, path: Path, title: str | None = None) -> Path:
+    """The paper-style confusion matrix: pegs by holes, the answer in every cell.
+
+    Each cell shows ``Y`` or ``N`` with the answer's probability; the peg's top-1, top-2 and
+    top-3 holes are shaded dark to light; the mating hole's cell is outlined.
+
+    Args:
+        result: Answers and rankings of one category.
+        path: PNG file to write.
+        title: Figure title; the category with its top-1 and top-3 counts when None.
+
+    Returns:
+        ``path``.
+    """
+    n_pegs, n_holes = len(result.peg_names), len(result.hole_names)
+    cell = 0.62 if n_holes > 10 else 0.8
+    figure = Figure(figsize=(1.8 + cell * n_holes, 1.8 + cell * n_pegs), dpi=120)
+    axes = figure.add_subplot()
+    font = 6.5 if n_holes > 10 else 8.0
+    for i in range(n_pegs):
+        for j in range(n_holes):
+            position = result.rankings[i].index(j) if j in result.rankings[i] else None
+            shade = (
+                RANK_COLOURS[position]
+                if position is not None and position < len(RANK_COLOURS)
+                else "white"
+            )
+            axes.add_patch(
+                Rectangle((j, i), 1, 1, facecolor=shade, edgecolor="#bbbbbb", linewidth=0.5)
+            )
+            answer = result.answers[i][j]
+            text_colour = "white" if position == 0 else "black"
+            axes.text(
+                j + 0.5,
+                i + 0.5,
+                f"{'Y' if answer.yes else 'N'}\n{answer.probability:.2f}",
+                ha="center",
+                va="center",
+                fontsize=font,
+                color=text_colour,
+            )
+        truth = result.truths[i]
+        axes.add_patch(Rectangle((truth, i), 1, 1, fill=False, edgecolor="#b2182b", linewidth=1.6))
+    axes.set_xlim(0, n_holes)
+    axes.set_ylim(n_pegs, 0)
+    axes.set_aspect("equal")
+    axes.set_xticks([j + 0.5 for j in range(n_holes)])
+    axes.set_xticklabels(result.hole_names, rotation=60, ha="left", fontsize=font + 0.5)
+    axes.xaxis.tick_top()
+    axes.set_yticks([i + 0.5 for i in range(n_pegs)])
+    axes.set_yticklabels(result.peg_names, fontsize=font + 0.5)
+    axes.set_xlabel("hole")
+    axes.set_ylabel("peg")
+    axes.tick_params(length=0)
+    legend = [Patch(facecolor=c, label=f"top-{k}") for k, c in enumerate(RANK_COLOURS, start=1)]
+    legend.append(Patch(facecolor="white", edgecolor="#b2182b", label="mating hole"))
+    axes.legend(
+        handles=legend,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        fontsize=font + 0.5,
+        frameon=False,
+    )
+    heading = (
+        title
+        or f"{result.name}: top-1 {result.top_k(1)}/{result.n}, top-3 {result.top_k(3)}/{result.n}"
+    )
+    figure.suptitle(heading, fontsize=font + 3)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    return path
+
+
+def plot_success_by_connector(
+    first_attempt: Mapping[str, int],
+    with_retries: Mapping[str, int],
+    totals: Mapping[str, int],
+    path: Path,
+) -> Path:
+    """The paper-style bar chart: successes per connector, first attempt and with retries.
+
+    Args:
+        first_attempt: Insertions on the first attempt, by connector.
+        with_retries: Insertions after the retries, by connector.
+        totals: Episodes per connector.
+        path: PNG file to write.
+
+    Returns:
+        ``path``.
+    """
+    names = list(totals)
+    figure = Figure(figsize=(1.6 + 1.1 * len(names), 3.6), dpi=120)
+    axes = figure.add_subplot()
+    x = range(len(names))
+    width = 0.38
+    first = [first_attempt.get(name, 0) for name in names]
+    retries = [with_retries.get(name, 0) for name in names]
+    bars_first = axes.bar(
+        [i - width / 2 for i in x], first, width, label="first attempt", color=FIRST_COLOUR
+    )
+    bars_retry = axes.bar(
+        [i + width / 2 for i in x], retries, width, label="with retries", color=RETRY_COLOUR
+    )
+    for bars in (bars_first, bars_retry):
+        axes.bar_label(bars, fontsize=8)
+    axes.set_xticks(list(x))
+    axes.set_xticklabels(names)
+    top = max(totals.values(), default=1)
+    axes.set_ylim(0, top * 1.18)
+    axes.set_ylabel(
+        f"successful insertions (of {top})"
+        if len(set(totals.values())) == 1
+        else "successful insertions"
+    )
+    total_first, total_retry, total = sum(first), sum(retries), sum(totals.values())
+    axes.set_title(
+        f"first attempt {total_first}/{total} ({100 * total_first / max(total, 1):.1f} %), "
+        f"with retries {total_retry}/{total} ({100 * total_retry / max(total, 1):.1f} %)",
+        fontsize=9,
+    )
+    axes.legend(fontsize=8, loc="lower right")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    return path
+
+
+def plot_failure_breakdown(
+    breakdown: Mapping[str, Mapping[str, int]], causes: Sequence[str], path: Path
+) -> Path:
+    """Grouped bars of failure causes, one group per cause and one bar per series.
+
+    Args:
+        breakdown: Series name (``first attempt``, ``after retries``) to counts by cause.
+        causes: Causes in display order.
+        path: PNG file to write.
+
+    Returns:
+        ``path``.
+    """
+    series = list(breakdown)
+    figure = Figure(figsize=(1.6 + 1.2 * len(causes), 3.4), dpi=120)
+    axes = figure.add_subplot()
+    width = 0.8 / max(len(series), 1)
+    colours = (FIRST_COLOUR, RETRY_COLOUR, "#92c5de", "#d6604d")
+    for s, name in enumerate(series):
+        offsets = [i - 0.4 + width * (s + 0.5) for i in range(len(causes))]
+        counts = [breakdown[name].get(cause, 0) for cause in causes]
+        bars = axes.bar(offsets, counts, width, label=name, color=colours[s % len(colours)])
+        axes.bar_label(bars, fontsize=8)
+    axes.set_xticks(list(range(len(causes))))
+    axes.set_xticklabels(list(causes))
+    highest = max((max(c.values(), default=0) for c in breakdown.values()), default=0)
+    axes.set_ylim(0, max(1, highest) * 1.2)
+    axes.set_ylabel("failures")
+    axes.set_title("failure causes", fontsize=9)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    return path

@@ -1,0 +1,515 @@
+"""The fixed-cycle control loop: one primitive at a time, one setpoint per robot cycle.
+
+Two modes, chosen by the cell:
+
+* **wall time** (real cell): :meth:`ControlLoop.start` launches a thread that wakes on a
+  grid of deadlines ``t0 + k * cycle_time`` on ``time.monotonic``, counts the periods in
+  which no setpoint went out in time, and records the wake-up lateness (jitter);
+* **lockstep** (simulated cell, ``cell.lockstep``): no thread; :meth:`ControlLoop.step`
+  runs cycles and advances the simulated world by one cycle after each.
+
+Each cycle reads the measured pose and the latest wrench, applies the safety rules (force
+or torque above the limit, sensor overload, stale force data: the active primitive fails
+at once), asks the primitive for its setpoint, refuses setpoints outside the workspace box
+and commands the robot. Whenever motion stops for any reason other than reaching a target
+at rest (cancel, failure, safety, a contact primitive succeeding while moving) the loop
+brakes to rest with :class:`~bt_insert.motion.primitives.Stop`, so the commanded position
+never jumps. Without a primitive it streams the held pose, as real-time interfaces
+require.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from bt_insert.cell import Cell, Wrench
+from bt_insert.config import Config
+from bt_insert.errors import BtInsertError, DeviceError, InputError
+from bt_insert.geometry import FloatArray
+from bt_insert.motion.primitives import MotionMetrics, Primitive, PrimitiveStatus, Stop
+from bt_insert.motion.trajectory import MotionState, TrajectoryError
+
+_AXES = ("x", "y", "z")
+_TIMING_HISTORY = 200_000
+_CLOSE_TIMEOUT_S = 2.0
+
+
+class MotionBusyError(BtInsertError, RuntimeError):
+    """A primitive was started while another one is still running."""
+
+
+@dataclass(frozen=True)
+class SafetyEvent:
+    """A safety rule that aborted a primitive.
+
+    Attributes:
+        time: Clock time of the cycle, s.
+        primitive: Name of the aborted primitive.
+        reason: Which rule, with the value and the limit.
+    """
+
+    time: float
+    primitive: str
+    reason: str
+
+
+class MotionHandle:
+    """The tree's view of one primitive run; safe to read from any thread.
+
+    Args:
+        name: Name of the primitive.
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._lock = threading.Lock()
+        self._finished = threading.Event()
+        self._status = PrimitiveStatus.RUNNING
+        self._reason = ""
+        self._safety = False
+        self._metrics = MotionMetrics()
+
+    @property
+    def status(self) -> PrimitiveStatus:
+        """Current status."""
+        with self._lock:
+            return self._status
+
+    @property
+    def reason(self) -> str:
+        """Why it ended (empty while running)."""
+        with self._lock:
+            return self._reason
+
+    @property
+    def safety(self) -> bool:
+        """True when a safety rule aborted it."""
+        with self._lock:
+            return self._safety
+
+    @property
+    def metrics(self) -> MotionMetrics:
+        """A snapshot of its metrics."""
+        with self._lock:
+            return dataclasses.replace(self._metrics)
+
+    @property
+    def done(self) -> bool:
+        """True once it left RUNNING."""
+        return self._finished.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Blocks until the primitive ends (for scripts on a wall-time loop, not for behaviours).
+
+        Args:
+            timeout: Seconds to wait at most; None waits forever.
+
+        Returns:
+            True if it ended.
+        """
+        return self._finished.wait(timeout)
+
+    def _publish(self, metrics: MotionMetrics) -> None:
+        with self._lock:
+            self._metrics = dataclasses.replace(metrics)
+
+    def _finish(self, status: PrimitiveStatus, reason: str, safety: bool = False) -> bool:
+        with self._lock:
+            if self._status is not PrimitiveStatus.RUNNING:
+                return False
+            self._status = status
+            self._reason = reason
+            self._safety = safety
+        self._finished.set()
+        return True
+
+
+def workspace_violation(position: FloatArray, config: Config) -> str | None:
+    """Describes how a position leaves ``motion.workspace``.
+
+    Args:
+        position: 3-vector in mm.
+        config: Full configuration.
+
+    Returns:
+        ``"z=-1.20 mm is below motion.workspace.min_mm z=0.00 mm"`` or None when inside.
+    """
+    box = config.motion.workspace
+    for axis, value, low, high in zip(_AXES, position, box.min_mm, box.max_mm, strict=True):
+        if not math.isfinite(float(value)):
+            return f"{axis}={value} is not a number"
+        if value < low:
+            return f"{axis}={value:.2f} mm is below motion.workspace.min_mm {axis}={low:.2f} mm"
+        if value > high:
+            return f"{axis}={value:.2f} mm is above motion.workspace.max_mm {axis}={high:.2f} mm"
+    return None
+
+
+def safety_violation(
+    wrench: Wrench | None, stale: bool, config: Config, check_force: bool
+) -> str | None:
+    """Applies the per-cycle safety rules to the latest sensor sample.
+
+    Args:
+        wrench: Latest sample, None if none arrived.
+        stale: Whether the sensor reports its data as stale.
+        config: Full configuration (``safety`` section).
+        check_force: Whether the force and torque limits apply (not while backing off).
+
+    Returns:
+        The reason naming the value and the limit, or None when all is well.
+    """
+    safety = config.safety
+    if wrench is None or stale:
+        age = "no sample yet" if wrench is None else f"last sample at t={wrench.timestamp:.4f} s"
+        return f"force-torque data stale ({age}; limit {safety.stale_periods} sensor periods)"
+    if not check_force:
+        return None
+    if wrench.overload:
+        return f"force-torque sensor overload on {', '.join(wrench.overload)}"
+    force = wrench.force_norm
+    if force > safety.max_force_n:
+        return f"force {force:.2f} N above safety.max_force_n {safety.max_force_n:.2f} N"
+    torque = float(np.linalg.norm(wrench.torque))
+    if torque > safety.max_torque_nm:
+        return f"torque {torque:.3f} N m above safety.max_torque_nm {safety.max_torque_nm:.3f} N m"
+    return None
+
+
+class ControlLoop:
+    """Runs motion primitives on a cell at the robot's control cycle.
+
+    Args:
+        cell: The cell (robot, force-torque sensor, clock; ``advance`` in lockstep).
+        config: Full configuration.
+    """
+
+    def __init__(self, cell: Cell, config: Config) -> None:
+        self._cell = cell
+        self._config = config
+        self._cycle_time = float(cell.robot.cycle_time)
+        if not (self._cycle_time > 0.0 and math.isfinite(self._cycle_time)):
+            raise InputError(
+                f"control loop: robot cycle time must be positive, got {self._cycle_time}"
+            )
+        self._lock = threading.RLock()
+        self._state: MotionState | None = None
+        self._pending: tuple[Primitive, MotionHandle] | None = None
+        self._active: tuple[Primitive, MotionHandle] | None = None
+        self._brake: Stop | None = None
+        self._brake_requested = False
+        self._safety_fault: SafetyEvent | None = None
+        self._cycles = 0
+        self._missed_deadlines = 0
+        self._lateness: deque[float] = deque(maxlen=_TIMING_HISTORY)
+        self._thread: threading.Thread | None = None
+        self._stop_thread = threading.Event()
+        self._at_rest = threading.Event()
+        self._thread_error: BaseException | None = None
+        self._closed = False
+
+    @property
+    def lockstep(self) -> bool:
+        """True when the loop is stepped with the simulated cell."""
+        return self._cell.lockstep
+
+    @property
+    def cycle_time(self) -> float:
+        """Control cycle in seconds."""
+        return self._cycle_time
+
+    @property
+    def cycles(self) -> int:
+        """Cycles run so far."""
+        with self._lock:
+            return self._cycles
+
+    @property
+    def missed_deadlines(self) -> int:
+        """Periods in which no setpoint went out before the period ended (wall time)."""
+        with self._lock:
+            return self._missed_deadlines
+
+    @property
+    def safety_fault(self) -> SafetyEvent | None:
+        """The last safety abort, or None."""
+        with self._lock:
+            return self._safety_fault
+
+    @property
+    def commanded(self) -> MotionState:
+        """The state commanded in the last cycle.
+
+        Raises:
+            RuntimeError: Before :meth:`start`.
+        """
+        with self._lock:
+            return self._require_state()
+
+    @property
+    def moving(self) -> bool:
+        """True while a primitive or a brake ramp runs or the commanded state is not at rest."""
+        with self._lock:
+            return (
+                self._pending is not None
+                or self._active is not None
+                or self._brake is not None
+                or self._brake_requested
+                or (self._state is not None and not self._state.is_at_rest())
+            )
+
+    def wakeup_lateness_s(self) -> FloatArray:
+        """Wake-up lateness of recent wall-time cycles relative to their deadline, s.
+
+        Returns:
+            1-D array, oldest first (empty in lockstep).
+        """
+        with self._lock:
+            return np.array(self._lateness, dtype=float)
+
+    def start(self) -> None:
+        """Takes the measured pose as the held setpoint and, in wall time, starts the thread.
+
+        Raises:
+            RuntimeError: If already started or closed.
+        """
+        with self._lock:
+            if self._state is not None or self._closed:
+                raise RuntimeError("control loop: start() may be called once")
+            self._state = MotionState.at_rest(self._cell.robot.read_pose())
+        if not self.lockstep:
+            self._thread = threading.Thread(
+                target=self._run_wall_time, name="bt_insert-control", daemon=True
+            )
+            self._thread.start()
+
+    def run(self, primitive: Primitive) -> MotionHandle:
+        """Starts a primitive at the next cycle.
+
+        Args:
+            primitive: A fresh primitive.
+
+        Returns:
+            Its handle.
+
+        Raises:
+            MotionBusyError: If another primitive is still running.
+            InputError: If a target of the primitive is outside ``motion.workspace``.
+            RuntimeError: Before :meth:`start`, after :meth:`close`, or if the wall-time
+                thread died.
+        """
+        with self._lock:
+            state = self._require_state()
+            if self._closed:
+                raise RuntimeError("control loop: closed")
+            if self._thread_error is not None:
+                raise RuntimeError(f"control loop: thread stopped: {self._thread_error!r}")
+            busy = self._pending or self._active
+            if busy is not None and not busy[1].done:
+                raise MotionBusyError(
+                    f"cannot start {primitive.name}: {busy[0].name} is still running; "
+                    "cancel it first"
+                )
+            for point in primitive.workspace_points(state):
+                violation = workspace_violation(point, self._config)
+                if violation is not None:
+                    raise InputError(f"{primitive.name}: target refused: {violation}")
+            handle = MotionHandle(primitive.name)
+            self._pending = (primitive, handle)
+            self._at_rest.clear()
+            return handle
+
+    def cancel(self) -> None:
+        """Cancels the running primitive; the loop brakes to rest within the jerk limit.
+
+        The handle reads CANCELLED at once; :attr:`moving` stays True until the tool is at
+        rest. A primitive started during the ramp takes over from the braking state.
+        """
+        with self._lock:
+            for entry in (self._pending, self._active):
+                if entry is not None:
+                    entry[0].abort(PrimitiveStatus.CANCELLED, "cancelled")
+                    entry[1]._finish(PrimitiveStatus.CANCELLED, "cancelled")
+            if self._active is not None:
+                self._brake_requested = True
+            self._pending = None
+            self._active = None
+
+    def step(self, n_cycles: int = 1) -> None:
+        """Runs cycles in lockstep: setpoint, command, then the world advances one cycle.
+
+        Args:
+            n_cycles: Number of cycles.
+
+        Raises:
+            RuntimeError: If the cell is not a lockstep cell or the loop is not started.
+        """
+        advance = self._cell.advance
+        if advance is None:
+            raise RuntimeError(
+                "control loop: step() needs a lockstep cell; this one runs on wall time"
+            )
+        with self._lock:
+            self._require_state()
+        for _ in range(n_cycles):
+            self._cycle()
+            advance(self._cycle_time)
+
+    def close(self) -> None:
+        """Cancels motion, brakes to rest, stops the thread and the robot stream; idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            started = self._state is not None
+            self.cancel()
+        if started:
+            if self._thread is not None:
+                self._at_rest.wait(_CLOSE_TIMEOUT_S)
+            elif self._cell.advance is not None:
+                for _ in range(math.ceil(_CLOSE_TIMEOUT_S / self._cycle_time)):
+                    if not self.moving:
+                        break
+                    self.step(1)
+        self._stop_thread.set()
+        if self._thread is not None:
+            self._thread.join()
+        with self._lock:
+            self._closed = True
+        if started:
+            self._cell.robot.stop()
+
+    def _require_state(self) -> MotionState:
+        if self._state is None:
+            raise RuntimeError("control loop: call start() first")
+        return self._state
+
+    def _cycle(self) -> None:
+        cell = self._cell
+        now = cell.clock.now()
+        try:
+            measured = np.asarray(cell.robot.read_pose(), dtype=float)
+            wrench = cell.ft_sensor.latest()
+            stale = cell.ft_sensor.is_stale(now)
+        except DeviceError as error:
+            # Without a measurement there is no safe setpoint: abort and skip the cycle.
+            with self._lock:
+                self._abort_active(now, f"device read failed: {error}", safety=True)
+            return
+        with self._lock:
+            state = self._compute(now, measured, wrench, stale)
+            self._state = state
+            self._cycles += 1
+            if not self.moving:
+                self._at_rest.set()
+        try:
+            cell.robot.command(state.pose)
+        except DeviceError as error:
+            with self._lock:
+                self._abort_active(now, f"robot refused the setpoint: {error}", safety=True)
+
+    def _compute(
+        self, now: float, measured: FloatArray, wrench: Wrench | None, stale: bool
+    ) -> MotionState:
+        previous = self._require_state()
+        if self._pending is not None:
+            primitive, handle = self._pending
+            self._pending = None
+            try:
+                primitive.begin(previous, self._cycle_time, now)
+            except (InputError, TrajectoryError) as error:
+                handle._finish(PrimitiveStatus.FAILED, f"{primitive.name} could not start: {error}")
+            else:
+                self._active = (primitive, handle)
+                self._brake = None
+                self._brake_requested = False
+        if self._active is not None:
+            primitive, handle = self._active
+            violation = safety_violation(wrench, stale, self._config, not primitive.relieves_force)
+            if violation is not None:
+                self._abort_active(now, violation, safety=True)
+            else:
+                state = self._update_active(now, measured, wrench, previous)
+                if state is not None:
+                    return state
+        if self._brake_requested:
+            self._brake_requested = False
+            self._brake = Stop(self._config, name="Brake")
+            self._brake.begin(previous, self._cycle_time, now)
+        if self._brake is not None:
+            state = self._brake.update(measured, wrench, now)
+            if self._brake.done:
+                self._brake = None
+            return state
+        return MotionState.at_rest(previous.pose)
+
+    def _update_active(
+        self, now: float, measured: FloatArray, wrench: Wrench | None, previous: MotionState
+    ) -> MotionState | None:
+        """Runs the active primitive for one cycle; None when its setpoint is refused."""
+        assert self._active is not None
+        primitive, handle = self._active
+        try:
+            state = primitive.update(measured, wrench, now)
+        except (InputError, TrajectoryError) as error:
+            self._abort_active(now, f"{primitive.name}: {error}", safety=False)
+            return None
+        violation = workspace_violation(state.position, self._config)
+        if violation is not None:
+            self._abort_active(now, f"setpoint refused: {violation}", safety=True)
+            return None
+        handle._publish(primitive.metrics)
+        if primitive.done:
+            handle._finish(primitive.status, primitive.reason)
+            self._active = None
+            self._brake_requested = not state.is_at_rest()
+        return state
+
+    def _abort_active(self, now: float, reason: str, safety: bool) -> None:
+        if self._active is None:
+            return
+        primitive, handle = self._active
+        primitive.abort(PrimitiveStatus.FAILED, reason)
+        handle._publish(primitive.metrics)
+        handle._finish(PrimitiveStatus.FAILED, reason, safety=safety)
+        if safety:
+            self._safety_fault = SafetyEvent(now, primitive.name, reason)
+        self._active = None
+        self._brake_requested = True
+
+    def _run_wall_time(self) -> None:
+        period = self._cycle_time
+        deadline = time.monotonic()
+        while not self._stop_thread.is_set():
+            delay = deadline - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            woke = time.monotonic()
+            try:
+                self._cycle()
+            except BaseException as error:
+                with self._lock:
+                    self._thread_error = error
+                    self._abort_active(
+                        self._cell.clock.now(), f"control thread stopped: {error!r}", True
+                    )
+                self._at_rest.set()
+                raise
+            finished = time.monotonic()
+            with self._lock:
+                self._lateness.append(woke - deadline)
+                deadline += period
+                if finished > deadline:
+                    # This cycle's setpoint left after its period ended; skip the periods
+                    # already gone instead of bursting to catch up.
+                    lost = 1 + int((finished - deadline) // period)
+                    self._missed_deadlines += lost
+                    deadline += (lost - 1) * period
+                    if deadline < finished:
+                        deadline += period

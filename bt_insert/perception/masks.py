@@ -1,0 +1,86 @@
+"""Morphology on bool masks: enclosed regions, hole filling, closing and rings."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+Mask = NDArray[np.bool_]
+
+
+def disc(radius_px: int) -> NDArray[np.uint8]:
+    """Elliptic structuring element of the given radius."""
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+
+
+def enclosed_pixels(surface: Mask) -> Mask:
+    """Pixels outside ``surface`` that ``surface`` surrounds (cannot reach the image border).
+
+    Args:
+        surface: (H, W) bool mask.
+
+    Returns:
+        (H, W) bool mask of the enclosed pixels.
+    """
+    padded = np.pad(~surface, 1, constant_values=True).astype(np.uint8)
+    # 4-connectivity for the outside: a diagonal gap in the surface does not let it in.
+    _, labels = cv2.connectedComponents(padded, connectivity=4)
+    outside = labels == labels[0, 0]
+    return (~surface) & ~outside[1:-1, 1:-1]
+
+
+def fill_holes(mask: Mask) -> Mask:
+    """The mask with every region it encloses added."""
+    return mask | enclosed_pixels(mask)
+
+
+def fill_holes_in_box(mask: Mask) -> Mask:
+    """:func:`fill_holes` computed on the mask's bounding box only (same result, faster)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(rows) == 0:
+        return mask.copy()
+    cols = np.flatnonzero(mask.any(axis=0))
+    y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    out = mask.copy()
+    out[y0:y1, x0:x1] = fill_holes(mask[y0:y1, x0:x1])
+    return out
+
+
+def remove_specks(mask: Mask, min_pixels: int) -> Mask:
+    """The mask without its 8-connected groups of fewer than ``min_pixels`` pixels."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    keep = np.zeros(count, dtype=bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_pixels
+    return keep[labels]
+
+
+def close_mask(mask: Mask, radius_px: int) -> Mask:
+    """Morphological closing: bridges gaps narrower than about ``2 * radius_px``."""
+    if radius_px <= 0:
+        return mask.copy()
+    pad = radius_px + 1
+    padded = np.pad(mask, pad).astype(np.uint8)
+    closed = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, disc(radius_px))
+    return closed[pad:-pad, pad:-pad].astype(bool)
+
+
+def dilate_mask(mask: Mask, radius_px: int) -> Mask:
+    """Morphological dilation by a disc."""
+    if radius_px <= 0:
+        return mask.copy()
+    return cv2.dilate(mask.astype(np.uint8), disc(radius_px)).astype(bool)
+
+
+def ring_around(mask: Mask, gap_px: int, width_px: int) -> Mask:
+    """Pixels between ``gap_px`` and ``gap_px + width_px`` outside a mask.
+
+    Args:
+        mask: (H, W) bool mask.
+        gap_px: Pixels skipped next to the mask.
+        width_px: Ring width.
+
+    Returns:
+        (H, W) bool ring.
+    """
+    return dilate_mask(mask, gap_px + width_px) & ~dilate_mask(mask, gap_px)

@@ -1,0 +1,242 @@
+"""The simulated cell: scene, held peg, stiff robot, contact, cameras, and the real RFT
+driver talking to a simulated sensor over a virtual CAN bus, all in lockstep virtual time.
+
+``Cell.advance(dt)`` runs ``dt / cycle_time`` control cycles; each cycle applies the
+robot's setpoint, solves the contact, lets the simulated sensor emit the frames due, lets
+the driver decode them, and moves the virtual clock.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from collections.abc import Callable
+
+import can
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from bt_insert import geometry
+from bt_insert.cell import CameraIntrinsics, Cell, VirtualClock
+from bt_insert.config import Config
+from bt_insert.errors import InputError
+from bt_insert.sim.contact import ContactModel, ContactState
+from bt_insert.sim.peg import PegSpec, peg_for
+from bt_insert.sim.robot import SimRobot
+from bt_insert.sim.scene import PlacedHole, Scene, load_scene
+
+FloatArray = NDArray[np.float64]
+
+START_HEIGHT_MM = 300.0
+"""The tool starts pointing down this far above the plate centre."""
+
+_channel_numbers = itertools.count()
+
+
+class SimGroundTruth:
+    """What really happens in the simulated cell, for tests and evaluation only.
+
+    Args:
+        scene: The scene.
+        peg: The held peg.
+        peg_hole: The hole the peg mates.
+        contact: The contact model the cell steps.
+        clock: The cell's clock (injected forces expire on it).
+        force_noise_n: Standard deviation of the sensor noise on each force axis.
+        seed: Seed of the sensor noise.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        peg: PegSpec,
+        peg_hole: PlacedHole,
+        contact: ContactModel,
+        clock: VirtualClock,
+        force_noise_n: float,
+        seed: int,
+    ) -> None:
+        self.scene = scene
+        self.peg = peg
+        self.peg_hole = peg_hole
+        self.contact = contact
+        self._clock = clock
+        self._noise = force_noise_n
+        self._rng = np.random.default_rng(seed)
+        self._injected = np.zeros(6)
+        self._injected_until = -math.inf
+
+    @property
+    def state(self) -> ContactState | None:
+        """Contact state after the last cycle; None before the first."""
+        return self.contact.state
+
+    @property
+    def inserted_hole(self) -> PlacedHole | None:
+        """The hole the peg is inserted in, or None."""
+        state = self.contact.state
+        index = None if state is None else state.inserted_hole
+        return None if index is None else self.scene.holes[index]
+
+    @property
+    def depth_mm(self) -> float:
+        """Depth of the peg tip below the plate top (0 above it)."""
+        state = self.contact.state
+        return 0.0 if state is None else state.depth_mm
+
+    @property
+    def wrench(self) -> FloatArray:
+        """True wrench on the tool, tool frame, injected force included, without noise."""
+        state = self.contact.state
+        base = np.zeros(6) if state is None else state.wrench
+        if self._clock.now() < self._injected_until:
+            return base + self._injected
+        return base.copy()
+
+    def inject_force(self, force_n: float | ArrayLike, duration_s: float) -> None:
+        """Adds an external load on the tool for a while (a collision, a person pushing).
+
+        Args:
+            force_n: A number is a pressing force in N along the tool axis (it reads
+                ``Fz = -force_n``); a 3-vector is a force and a 6-vector a wrench in the
+                tool frame.
+            duration_s: How long the load lasts, virtual seconds from now.
+
+        Raises:
+            InputError: On a wrong shape, a non-finite value or a negative duration.
+        """
+        values = np.atleast_1d(np.asarray(force_n, dtype=float)).reshape(-1)
+        if values.size == 1:
+            wrench = np.array([0.0, 0.0, -values[0], 0.0, 0.0, 0.0])
+        elif values.size == 3:
+            wrench = np.concatenate([values, np.zeros(3)])
+        elif values.size == 6:
+            wrench = values.copy()
+        else:
+            raise InputError(f"inject_force: expected 1, 3 or 6 values, got {values.size}")
+        if not np.all(np.isfinite(wrench)) or not (math.isfinite(duration_s) and duration_s >= 0):
+            raise InputError("inject_force: force and duration must be finite, duration >= 0")
+        self._injected = wrench
+        self._injected_until = self._clock.now() + duration_s
+
+    def sensor_wrench(self) -> FloatArray:
+        """One sensor reading: the true wrench plus seeded Gaussian force noise."""
+        w = self.wrench
+        if self._noise > 0.0:
+            w[:3] += self._rng.normal(0.0, self._noise, 3)
+        return w
+
+
+def start_pose(scene: Scene) -> FloatArray:
+    """The simulated robot's initial pose: tool down, 300 mm above the plate centre.
+
+    Args:
+        scene: The scene.
+
+    Returns:
+        ``T_world_tool``.
+    """
+    x, y = scene.plate.T_world_plate[:2, 3]
+    return geometry.tool_down_pose(float(x), float(y), scene.plate.top_z + START_HEIGHT_MM, 0.0)
+
+
+def build_sim_cell(config: Config, *, scene: Scene | None = None) -> Cell:
+    """Builds the lockstep simulated cell.
+
+    Args:
+        config: Full configuration (``cell``, ``sim``, ``safety`` sections are used).
+        scene: A scene to use instead of loading ``config.sim.scene`` with ``config.sim.seed``.
+
+    Returns:
+        The cell, its force-torque sensor already streaming; ``cell.ground_truth`` is a
+        :class:`SimGroundTruth`. Call :meth:`Cell.close` when done.
+
+    Raises:
+        InputError: If the scene cannot be loaded or has no hole named ``config.sim.peg``.
+        DeviceError: If the virtual CAN bus or the sensor start-up fails.
+    """
+    from bt_insert.drivers.rft import RFTSensor
+    from bt_insert.sim.camera import PegCamera, SimCamera
+    from bt_insert.sim.rft_device import SimulatedRFT
+
+    sim = config.sim
+    if scene is None:
+        scene = load_scene(sim.scene, seed=sim.seed)
+    hole = scene.hole(sim.peg)
+    peg = peg_for(hole.spec)
+    clock = VirtualClock()
+    cycle = config.cell.cycle_time_s
+    robot = SimRobot(
+        cycle, start_pose(scene), max_step_mm=sim.robot_max_step_mm, record=sim.record_trajectory
+    )
+    contact = ContactModel(
+        scene,
+        peg,
+        stiffness_n_per_mm=sim.contact_stiffness_n_per_mm,
+        lateral_stiffness_n_per_mm=sim.lateral_stiffness_n_per_mm,
+        yaw_stiffness_nm_per_rad=sim.yaw_stiffness_nm_per_rad,
+        capture_yaw_rad=math.radians(sim.capture_yaw_deg),
+        grasp_offset_mm=sim.peg_grasp_offset_mm,
+        grasp_yaw_rad=math.radians(sim.peg_grasp_yaw_deg),
+    )
+    truth = SimGroundTruth(scene, peg, hole, contact, clock, sim.force_noise_n, sim.seed)
+    contact.update(robot.read_pose())
+
+    T_tool_camera = config.cell.hand_eye
+    camera = SimCamera(
+        scene, robot, T_tool_camera, CameraIntrinsics.d435_1280x720(), clock, sim.noise, sim.seed
+    )
+    peg_camera = PegCamera(peg, clock, sim.noise, sim.seed)
+
+    # A channel of its own per cell, so cells built side by side never hear each other.
+    channel = f"{config.cell.ft.channel}-{os.getpid()}-{next(_channel_numbers)}"
+    ft_config = config.cell.ft.model_copy(update={"interface": "virtual", "channel": channel})
+    device_bus = can.Bus(interface="virtual", channel=channel)
+    closers: list[Callable[[], None]] = [device_bus.shutdown]
+    try:
+        device = SimulatedRFT(
+            device_bus,
+            truth.sensor_wrench,
+            model=ft_config.model,
+            host_id=ft_config.host_id,
+            data_ids=ft_config.data_ids,
+            seed=sim.seed,
+        )
+        sensor = RFTSensor.from_config(
+            ft_config,
+            clock,
+            stale_periods=config.safety.stale_periods,
+            threaded=False,
+            pump=lambda: device.step(clock.now()),
+        )
+        closers.append(sensor.close)
+        sensor.start()
+    except BaseException:
+        while closers:
+            closers.pop()()
+        raise
+
+    steps_per_second = 1.0 / cycle
+
+    def advance(dt: float) -> None:
+        cycles = round(dt * steps_per_second)
+        if not math.isfinite(dt) or cycles < 0 or abs(cycles * cycle - dt) > 1e-6 * max(1.0, dt):
+            raise ValueError(f"advance: dt={dt} s is not a whole number of {cycle} s cycles")
+        for _ in range(cycles):
+            now = clock.advance(cycle)
+            contact.update(robot.step(now))
+            device.step(now)
+            sensor.poll()
+
+    return Cell(
+        robot=robot,
+        camera=camera,
+        ft_sensor=sensor,
+        clock=clock,
+        T_tool_camera=T_tool_camera,
+        peg_camera=peg_camera,
+        advance=advance,
+        ground_truth=truth,
+        closers=closers,
+    )

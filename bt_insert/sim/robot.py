@@ -1,0 +1,121 @@
+"""The simulated arm: a stiff position-controlled robot that takes one setpoint per cycle.
+
+It implements :class:`bt_insert.cell.Robot`. A setpoint given with :meth:`SimRobot.command`
+becomes the measured pose at the next :meth:`SimRobot.step` (one control cycle), like a
+controller that tracks its stream without lag. As on a real controller, a setpoint that
+jumps too far in one cycle is refused.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bt_insert.errors import DeviceError
+
+FloatArray = NDArray[np.float64]
+
+
+class SimRobot:
+    """Simulated arm.
+
+    Args:
+        cycle_time: Control cycle in seconds.
+        start_pose: Initial ``T_world_tool``.
+        max_step_mm: Largest translation between two consecutive setpoints.
+        record: Number of most recent applied setpoints kept in :attr:`trajectory`
+            (0 keeps none).
+
+    Raises:
+        ValueError: If the cycle time is not positive or the start pose is not a 4x4
+            finite transform.
+    """
+
+    def __init__(
+        self,
+        cycle_time: float,
+        start_pose: FloatArray,
+        *,
+        max_step_mm: float = 10.0,
+        record: int = 0,
+    ) -> None:
+        if not cycle_time > 0:
+            raise ValueError(f"SimRobot: cycle_time must be positive, got {cycle_time}")
+        pose = np.array(start_pose, dtype=float)
+        if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+            raise ValueError("SimRobot: start_pose must be a finite 4x4 transform")
+        self._cycle_time = float(cycle_time)
+        self._pose = pose
+        self._pending: FloatArray | None = None
+        self._max_step = float(max_step_mm)
+        self._trajectory: deque[tuple[float, FloatArray]] = deque(maxlen=max(record, 0))
+        self._record = record > 0
+        self.stopped = False
+        self.commands = 0
+
+    @property
+    def cycle_time(self) -> float:
+        """Control cycle in seconds."""
+        return self._cycle_time
+
+    @property
+    def trajectory(self) -> list[tuple[float, FloatArray]]:
+        """The most recent applied setpoints as ``(time, T_world_tool)``, oldest first."""
+        return list(self._trajectory)
+
+    def read_pose(self) -> FloatArray:
+        """The measured ``T_world_tool`` (a copy)."""
+        return self._pose.copy()
+
+    def command(self, T_world_tool: FloatArray) -> None:
+        """Sets the setpoint of the current cycle; a later call in the same cycle replaces it.
+
+        Args:
+            T_world_tool: The setpoint.
+
+        Raises:
+            DeviceError: If the setpoint is not a finite rigid 4x4 transform, or jumps more
+                than ``max_step_mm`` from the current pose.
+        """
+        T = np.asarray(T_world_tool, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise DeviceError(
+                f"SimRobot: refused setpoint: not a finite 4x4 transform (shape {T.shape})"
+            )
+        R = T[:3, :3]
+        if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0)) or not np.allclose(
+            R @ R.T, np.eye(3), atol=1e-6
+        ):
+            raise DeviceError("SimRobot: refused setpoint: not a rigid transform")
+        jump = float(np.linalg.norm(T[:3, 3] - self._pose[:3, 3]))
+        if jump > self._max_step:
+            raise DeviceError(
+                f"SimRobot: refused setpoint: jumps {jump:.2f} mm in one cycle "
+                f"(limit {self._max_step:.2f} mm)"
+            )
+        self._pending = T.copy()
+        self.stopped = False
+        self.commands += 1
+
+    def stop(self) -> None:
+        """Drops any pending setpoint; the robot holds its current pose."""
+        self._pending = None
+        self.stopped = True
+
+    def step(self, now: float) -> FloatArray:
+        """Runs one control cycle: the pending setpoint becomes the pose.
+
+        Args:
+            now: Clock time at the end of the cycle, recorded with the pose.
+
+        Returns:
+            The pose after the cycle (not a copy; do not modify).
+        """
+        if self._pending is not None:
+            self._pose = self._pending
+            self._pending = None
+            if self._record:
+                self._trajectory.append((now, self._pose))
+        return self._pose

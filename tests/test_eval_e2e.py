@@ -1,0 +1,185 @@
+"""End-to-end benchmark: judging attempts against the truth, the summary, and real runs."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bt_insert.errors import InputError
+from bt_insert.eval.e2e import (
+    AttemptVerdict,
+    EpisodeSummary,
+    episode_specs,
+    final_cause,
+    judge_attempt,
+    nearest_hole,
+    run_e2e,
+    summarise,
+    yaw_error_deg,
+)
+from bt_insert.records import AttemptRecord
+from bt_insert.sim.scene import Scene, load_scene
+
+
+@pytest.fixture(scope="module")
+def scene() -> Scene:
+    return load_scene("nuc-backpanel", seed=5)
+
+
+def _attempt(
+    scene: Scene, hole: str, yaw_offset_deg: float, outcome: str, dx: float = 0.0
+) -> AttemptRecord:
+    placed = scene.hole(hole)
+    x, y = placed.xy
+    return AttemptRecord(
+        hole_rank=0,
+        hole_index=placed.index,
+        yaw_rank=0,
+        world_yaw=placed.yaw + math.radians(yaw_offset_deg),
+        target_xyz=(float(x) + dx, float(y), placed.top_z),
+        outcome=outcome,
+    )
+
+
+def test_yaw_error_respects_symmetry() -> None:
+    keyed, half_turn = 2 * math.pi, math.pi
+    assert yaw_error_deg(math.radians(180), 0.0, keyed) == pytest.approx(180.0)
+    assert yaw_error_deg(math.radians(180), 0.0, half_turn) == pytest.approx(0.0, abs=1e-9)
+    assert yaw_error_deg(math.radians(95), 0.0, half_turn) == pytest.approx(85.0)
+    assert yaw_error_deg(math.radians(-350), 0.0, keyed) == pytest.approx(10.0)
+    assert yaw_error_deg(1.234, 0.0, 0.0) == 0.0
+
+
+def test_nearest_hole_and_far_targets(scene: Scene) -> None:
+    usb_a = scene.hole("usb-a")
+    assert nearest_hole(scene, usb_a.xy + np.array([1.0, -0.5])) == "usb-a"
+    assert nearest_hole(scene, scene.plate.T_world_plate[:2, 3] + np.array([0.0, 25.0])) is None
+
+
+def test_judge_attempt_causes(scene: Scene) -> None:
+    assert judge_attempt(_attempt(scene, "rj45", 0.0, "inserted"), scene, "rj45").cause is None
+    wrong_hole = judge_attempt(_attempt(scene, "usb-c", 0.0, "spiral"), scene, "usb-a")
+    assert (wrong_hole.hole, wrong_hole.cause) == ("usb-c", "identification")
+    flipped = judge_attempt(_attempt(scene, "rj45", 180.0, "spiral"), scene, "rj45")
+    assert flipped.cause == "yaw" and flipped.yaw_error_deg == pytest.approx(180.0)
+    # USB-C is symmetric under a half turn: flipped is still right, so the spiral failed.
+    assert (
+        judge_attempt(_attempt(scene, "usb-c", 180.0, "contact"), scene, "usb-c").cause == "spiral"
+    )
+    assert (
+        judge_attempt(_attempt(scene, "dc-jack", 90.0, "verify"), scene, "dc-jack").cause
+        == "spiral"
+    )
+    assert judge_attempt(_attempt(scene, "hdmi", 0.0, "safety"), scene, "hdmi").cause == "safety"
+    inserted_elsewhere = judge_attempt(_attempt(scene, "usb-a", 0.0, "inserted"), scene, "usb-c")
+    assert inserted_elsewhere.cause == "identification"
+    # The peg sits turned in the gripper: the tool yaw that mates changes with it.
+    turned = _attempt(scene, "hdmi", -90.0, "inserted")
+    assert judge_attempt(turned, scene, "hdmi", grasp_yaw=math.radians(90.0)).cause is None
+
+
+def _verdict(hole: str | None, cause: str | None) -> AttemptVerdict:
+    return AttemptVerdict(hole, 0, 0.0, "spiral" if cause else "inserted", cause)
+
+
+def test_final_cause_after_retries() -> None:
+    assert final_cause([], "not_inserted", "rj45") == "detection"
+    assert (
+        final_cause([_verdict("usb-a", "identification")] * 2, "not_inserted", "usb-c")
+        == "identification"
+    )
+    assert (
+        final_cause([_verdict("rj45", "yaw"), _verdict("rj45", "yaw")], "not_inserted", "rj45")
+        == "yaw"
+    )
+    mixed = [
+        _verdict("rj45", "yaw"),
+        _verdict("rj45", "spiral"),
+        _verdict("hdmi", "identification"),
+    ]
+    assert final_cause(mixed, "not_inserted", "rj45") == "spiral"
+    assert (
+        final_cause([_verdict("rj45", "yaw"), _verdict("rj45", "safety")], "safety_abort", "rj45")
+        == "safety"
+    )
+
+
+def _episode(
+    peg: str, first: bool, success: bool, causes: list[str | None], clock: float
+) -> EpisodeSummary:
+    verdicts = [_verdict(peg, c) for c in causes]
+    return EpisodeSummary(
+        placement=0,
+        seed=0,
+        peg=peg,
+        outcome="inserted" if success else "not_inserted",
+        success=success,
+        first_attempt=first,
+        attempts=verdicts,
+        first_cause=None if first else causes[0] if causes else "detection",
+        final_cause=None if success else final_cause(verdicts, "not_inserted", peg),
+        clock_s=clock,
+        reason="",
+    )
+
+
+def test_summary_counts_by_hand() -> None:
+    episodes = [
+        _episode("hdmi", True, True, [None], 10.0),
+        _episode("hdmi", False, True, ["yaw", None], 20.0),
+        _episode("rj45", False, False, ["yaw", "yaw"], 30.0),
+        _episode("rj45", False, False, [], 4.0),
+    ]
+    summary = summarise(episodes)
+    assert (
+        summary["n_episodes"],
+        summary["first_attempt_success"],
+        summary["success_with_retries"],
+    ) == (4, 1, 2)
+    assert summary["first_attempt_rate"] == 0.25 and summary["with_retries_rate"] == 0.5
+    assert summary["per_connector"]["hdmi"] == {
+        "episodes": 2,
+        "first_attempt": 1,
+        "with_retries": 2,
+        "failures": {},
+    }
+    assert summary["per_connector"]["rj45"]["failures"] == {"yaw": 1, "detection": 1}
+    breakdown = summary["failure_breakdown"]
+    assert breakdown["first_attempt"]["yaw"] == 2 and breakdown["first_attempt"]["detection"] == 1
+    assert breakdown["after_retries"]["yaw"] == 1 and breakdown["failed_attempts"]["yaw"] == 3
+    assert summary["mean_sim_time_s"] == 16.0 and summary["mean_sim_time_inserted_s"] == 15.0
+    assert summary["mean_attempts"] == 1.25
+
+
+def test_episode_specs_are_placement_major_and_checked() -> None:
+    specs = episode_specs("nuc-backpanel", 2, 7)
+    assert len(specs) == 10 and [s.index for s in specs] == list(range(10))
+    assert specs[0].seed == specs[4].seed == 7000 and specs[5].seed == 7001
+    assert [s.peg for s in specs[:5]] == ["hdmi", "usb-a", "usb-c", "rj45", "dc-jack"]
+    assert specs[6].folder == "p01-usb-a"
+    with pytest.raises(InputError, match="has no holes \\['vga'\\]"):
+        episode_specs("nuc-backpanel", 1, 0, ["vga"])
+    with pytest.raises(InputError, match="--placements must be >= 1"):
+        episode_specs("nuc-backpanel", 0, 0)
+
+
+@pytest.mark.slow
+def test_run_one_placement_two_pegs_same_with_two_workers(tmp_path: Path) -> None:
+    kwargs = {"placements": 1, "seed": 2, "pegs": ["usb-c", "dc-jack"], "progress": False}
+    results, files = run_e2e(tmp_path / "one", workers=1, **kwargs)  # type: ignore[arg-type]
+    assert results["n_episodes"] == 2 and len(results["episodes"]) == 2
+    assert set(results["per_connector"]) == {"usb-c", "dc-jack"}
+    assert 0 <= results["first_attempt_success"] <= results["success_with_retries"] <= 2
+    assert results["mean_sim_time_s"] > 0
+    for role in ("results", "success_by_connector", "failure_breakdown"):
+        assert files[role].is_file()
+    assert (tmp_path / "one" / "episodes" / "p00-usb-c" / "summary.json").is_file()
+    parallel, _ = run_e2e(tmp_path / "two", workers=2, **kwargs)  # type: ignore[arg-type]
+    saved = json.loads(files["results"].read_text())
+    for data in (saved, parallel):
+        data.pop("run")
+    assert parallel == saved

@@ -1,0 +1,45 @@
+"""The full insertion tree driving the arm through the MELFA driver and the emulator.
+
+The simulated cell supplies the camera, the contact model and the RFT device on a virtual
+CAN bus; its arm sits behind the loopback controller, so every setpoint of the control
+loop goes out as an MXTCMD move command and every measured pose comes back in a reply.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from melfa_emulator import MelfaEmulator
+
+from bt_insert.config import Config, RobotDriverConfig, with_overrides
+from bt_insert.drivers.melfa import MelfaRobot
+from bt_insert.drivers.melfa_protocol import Command
+from bt_insert.runner import Outcome, run_episode
+from bt_insert.sim.cell import build_sim_cell
+
+
+def test_insertion_tree_runs_through_the_melfa_driver(tmp_path: Path) -> None:
+    config = with_overrides(Config(), {"sim.scene": "nuc-backpanel", "sim.peg": "hdmi"})
+    cell = build_sim_cell(config)
+    sim_arm = cell.robot
+    emulator = MelfaEmulator(arm=sim_arm).start()
+    robot = MelfaRobot(RobotDriverConfig(address="127.0.0.1", port=emulator.port, controller="D"))
+    try:
+        robot.connect()
+    except BaseException:
+        emulator.stop()
+        cell.close()
+        raise
+    cell.closers.append(emulator.stop)
+    cell.closers.append(robot.close)
+    cell.robot = robot
+
+    result = run_episode(config, tmp_path, cell=cell)
+
+    assert result.outcome == Outcome.INSERTED, result.reason
+    moves = emulator.moves()
+    assert len(moves) > 1000
+    assert [packet.c_count for packet in moves] == list(range(1, len(moves) + 1))
+    assert emulator.received[-1].command == Command.END
+    assert emulator.alarm is None
+    assert robot.stats.wrong_counter == robot.stats.malformed == 0

@@ -1,0 +1,388 @@
+"""The control loop on the simulated cell (lockstep, deterministic) and on wall time."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from bt_insert.cell import Cell, WallClock, Wrench
+from bt_insert.config import Config, config_from_dict
+from bt_insert.errors import InputError
+from bt_insert.geometry import FloatArray, make_transform, rot_x, rot_z, tool_down_pose
+from bt_insert.motion.control_loop import ControlLoop, MotionBusyError, MotionHandle
+from bt_insert.motion.primitives import (
+    GuardedDescend,
+    MoveTo,
+    PrimitiveStatus,
+    Retract,
+    SpiralSearch,
+    Stop,
+    pose_error,
+)
+from bt_insert.sim.cell import build_sim_cell
+from bt_insert.sim.robot import SimRobot
+
+
+def sim_config(peg: str = "dc-jack", **sections: dict[str, object]) -> Config:
+    data: dict[str, dict[str, object]] = {"sim": {"peg": peg, "record_trajectory": 20_000}}
+    for name, values in sections.items():
+        data.setdefault(name, {}).update(values)
+    return config_from_dict(data)
+
+
+@pytest.fixture
+def config() -> Config:
+    return sim_config()
+
+
+@pytest.fixture
+def cell(config: Config) -> Iterator[Cell]:
+    cell = build_sim_cell(config)
+    yield cell
+    cell.close()
+
+
+@pytest.fixture
+def loop(cell: Cell, config: Config) -> Iterator[ControlLoop]:
+    loop = ControlLoop(cell, config)
+    loop.start()
+    yield loop
+    loop.close()
+
+
+def finish(loop: ControlLoop, handle: MotionHandle, max_cycles: int, chunk: int = 10) -> int:
+    """Steps the loop until the primitive ends; returns the cycles it took."""
+    cycles = 0
+    while not handle.done:
+        assert cycles < max_cycles, f"{handle.name} still running after {cycles} cycles"
+        loop.step(chunk)
+        cycles += chunk
+    return cycles
+
+
+def above(
+    cell: Cell, name: str, height_mm: float, offset_mm: tuple[float, float] = (0.0, 0.0)
+) -> FloatArray:
+    """Tool-down pose over a hole at its yaw, ``height_mm`` above the plate top."""
+    hole = cell.ground_truth.scene.hole(name)
+    x, y = hole.xy + np.asarray(offset_mm)
+    return tool_down_pose(float(x), float(y), hole.top_z + height_mm, hole.yaw)
+
+
+def recorded_positions(cell: Cell) -> FloatArray:
+    """Positions of the setpoints the simulated robot applied, one per cycle."""
+    assert isinstance(cell.robot, SimRobot)
+    return np.array([pose[:3, 3] for _, pose in cell.robot.trajectory])
+
+
+def approach_and_touch(
+    loop: ControlLoop, cell: Cell, config: Config, offset_mm: tuple[float, float]
+) -> float:
+    """Moves 3 mm above the peg's hole (offset laterally) and makes contact; the contact z."""
+    name = config.sim.peg
+    move = loop.run(
+        MoveTo(above(cell, name, config.insertion.approach_height_mm, offset_mm), config)
+    )
+    finish(loop, move, 2000)
+    assert move.status is PrimitiveStatus.SUCCEEDED, move.reason
+    descend = loop.run(GuardedDescend(config))
+    finish(loop, descend, 2000)
+    assert descend.status is PrimitiveStatus.SUCCEEDED, descend.reason
+    contact = descend.metrics.contact_height_mm
+    assert contact is not None
+    return contact
+
+
+def test_move_to_ends_within_tolerance_of_a_tilted_target(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    start = cell.robot.read_pose()
+    target = make_transform(
+        rot_z(0.6) @ rot_x(math.pi - math.radians(30.0)), start[:3, 3] + [40.0, -25.0, -60.0]
+    )
+    handle = loop.run(MoveTo(target, config))
+    finish(loop, handle, 1000, chunk=1)
+    assert handle.status is PrimitiveStatus.SUCCEEDED, handle.reason
+    position_error, angle_error = pose_error(cell.robot.read_pose(), target)
+    assert position_error <= 0.05
+    assert math.degrees(angle_error) <= 0.1
+    assert handle.metrics.cycles > 0 and handle.metrics.elapsed_s > 0.0
+
+
+def test_guarded_descend_holds_one_newton_never_above_two(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    # A free patch of the plate, between the USB-C and RJ45 openings.
+    free = (above(cell, "usb-c", 3.0) + above(cell, "rj45", 3.0)) / 2.0
+    finish(loop, loop.run(MoveTo(free, config)), 2000)
+    handle = loop.run(GuardedDescend(config))
+    forces = []
+    while not handle.done:
+        loop.step(1)
+        forces.append(-float(cell.ground_truth.wrench[2]))
+        assert len(forces) < 3000
+    assert handle.status is PrimitiveStatus.SUCCEEDED, handle.reason
+    assert abs(forces[-1] - 1.0) <= 0.3
+    assert max(forces) <= 2.0
+    contact = handle.metrics.contact_height_mm
+    assert contact == pytest.approx(cell.ground_truth.scene.plate.top_z, abs=0.1)
+    # The loop keeps pressing gently after the primitive: the hold streams the last pose.
+    loop.step(50)
+    assert abs(-float(cell.ground_truth.wrench[2]) - 1.0) <= 0.3
+
+
+@pytest.mark.parametrize(
+    ("peg", "offset"),
+    [("dc-jack", (4.5 / math.sqrt(2.0), -4.5 / math.sqrt(2.0))), ("usb-c", (1.0, -1.0))],
+    ids=["dc-jack-4.5mm", "usb-c-1.4mm"],
+)
+def test_spiral_finds_the_hole_from_a_lateral_offset(peg: str, offset: tuple[float, float]) -> None:
+    config = sim_config(peg)
+    cell = build_sim_cell(config)
+    loop = ControlLoop(cell, config)
+    try:
+        loop.start()
+        contact = approach_and_touch(loop, cell, config, offset)
+        handle = loop.run(SpiralSearch(contact, config))
+        finish(loop, handle, 12_000, chunk=35)
+        assert handle.status is PrimitiveStatus.SUCCEEDED, handle.reason
+        assert cell.ground_truth.inserted_hole is cell.ground_truth.scene.hole(peg)
+        radius = handle.metrics.spiral_radius_mm
+        assert radius == pytest.approx(math.hypot(*offset), abs=0.6)
+        assert handle.metrics.peak_force_n < config.safety.max_force_n
+        retract = loop.run(Retract(config.insertion.retract_height_mm, config))
+        finish(loop, retract, 3000)
+        assert retract.status is PrimitiveStatus.SUCCEEDED, retract.reason
+        assert cell.ground_truth.inserted_hole is None
+    finally:
+        loop.close()
+        cell.close()
+
+
+# What fails here is the extent of the spiral, not its speed: walking it at 10 mm/s instead
+# of 4 keeps the whole 157 mm spiral to ~4500 cycles.
+@pytest.mark.parametrize(
+    "config", [sim_config(insertion={"spiral": {"tangential_speed_mm_s": 10.0}})], ids=["10mm_s"]
+)
+def test_spiral_fails_cleanly_beyond_its_radius(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    contact = approach_and_touch(loop, cell, config, (0.0, 5.6))
+    handle = loop.run(SpiralSearch(contact, config))
+    finish(loop, handle, 5_000, chunk=35)
+    assert handle.status is PrimitiveStatus.FAILED
+    assert not handle.safety
+    assert "spiral exhausted" in handle.reason
+    assert handle.metrics.spiral_radius_mm == pytest.approx(5.0)
+    assert handle.metrics.spiral_turns == pytest.approx(10.0)
+    assert cell.ground_truth.inserted_hole is None
+    loop.step(20)
+    assert not loop.moving
+
+
+def test_cancel_mid_move_brakes_inside_the_limits(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    start = cell.robot.read_pose()
+    handle = loop.run(MoveTo(start @ make_transform(translation=[150.0, 80.0, 100.0]), config))
+    loop.step(60)
+    assert handle.status is PrimitiveStatus.RUNNING
+    speed_at_cancel = float(np.linalg.norm(loop.commanded.velocity[:3]))
+    assert speed_at_cancel > 100.0
+    loop.cancel()
+    assert handle.status is PrimitiveStatus.CANCELLED
+    cycles = 0
+    while loop.moving:
+        loop.step(1)
+        cycles += 1
+        assert cycles < 500
+    loop.step(10)
+    setpoints = recorded_positions(cell)
+    dt = cell.robot.cycle_time
+    velocity = np.diff(setpoints, axis=0) / dt
+    acceleration = np.diff(velocity, axis=0) / dt
+    jerk = np.diff(acceleration, axis=0) / dt
+    motion = config.motion
+    assert np.linalg.norm(velocity, axis=1).max() <= motion.max_velocity_mm_s * 1.001
+    assert np.linalg.norm(acceleration, axis=1).max() <= motion.max_acceleration_mm_s2 * 1.001
+    assert np.linalg.norm(jerk, axis=1).max() <= motion.max_jerk_mm_s3 * 1.001
+    # It stopped short of the target and holds there.
+    assert np.all(setpoints[-10:] == setpoints[-1])
+    assert np.linalg.norm(setpoints[-1] - setpoints[0]) < np.linalg.norm([150.0, 80.0, 100.0])
+
+
+def test_a_primitive_run_during_the_brake_takes_over_smoothly(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    # The tree's pattern on preemption: cancel, then start the retract at once.
+    start = cell.robot.read_pose()
+    loop.run(MoveTo(start @ make_transform(translation=[100.0, 0.0, 50.0]), config))
+    loop.step(40)
+    loop.cancel()
+    loop.step(3)
+    assert loop.moving
+    retract = loop.run(Retract(30.0, config))
+    finish(loop, retract, 1000, chunk=1)
+    assert retract.status is PrimitiveStatus.SUCCEEDED, retract.reason
+    setpoints = recorded_positions(cell)
+    dt = cell.robot.cycle_time
+    acceleration = np.diff(setpoints, n=2, axis=0) / dt**2
+    jerk = np.diff(setpoints, n=3, axis=0) / dt**3
+    assert (
+        np.linalg.norm(acceleration, axis=1).max() <= config.motion.max_acceleration_mm_s2 * 1.001
+    )
+    assert np.linalg.norm(jerk, axis=1).max() <= config.motion.max_jerk_mm_s3 * 1.001
+
+
+def test_force_spike_aborts_within_one_cycle(loop: ControlLoop, cell: Cell, config: Config) -> None:
+    handle = loop.run(
+        MoveTo(cell.robot.read_pose() @ make_transform(translation=[0.0, 0.0, 50.0]), config)
+    )
+    loop.step(20)
+    cell.ground_truth.inject_force(25.0, 0.5)
+    # The spike reaches the driver while the world advances after this cycle ...
+    loop.step(1)
+    latest = cell.ft_sensor.latest()
+    assert latest is not None and latest.pressing_force > 20.0
+    assert handle.status is PrimitiveStatus.RUNNING
+    # ... and the next cycle, the first to read it, aborts.
+    loop.step(1)
+    assert handle.status is PrimitiveStatus.FAILED
+    assert handle.safety
+    assert "25." in handle.reason and "safety.max_force_n 15.00 N" in handle.reason
+    fault = loop.safety_fault
+    assert fault is not None and fault.primitive == "MoveTo"
+    while loop.moving:
+        loop.step(1)
+    # A retract is still allowed under the load, so a jammed peg can be backed out.
+    retract = loop.run(Retract(10.0, config))
+    finish(loop, retract, 1000)
+    assert retract.status is PrimitiveStatus.SUCCEEDED, retract.reason
+
+
+def test_stale_force_data_aborts_the_primitive(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    handle = loop.run(GuardedDescend(config))
+    loop.step(10)
+    cell.ft_sensor.stop_streaming()  # type: ignore[attr-defined]
+    cycles = finish(loop, handle, 50, chunk=1)
+    assert handle.status is PrimitiveStatus.FAILED
+    assert handle.safety
+    assert "stale" in handle.reason and "5 sensor periods" in handle.reason
+    # Five 1 ms sensor periods: the second 3.5 ms cycle without data.
+    assert cycles <= 3
+    while loop.moving:
+        loop.step(1)
+
+
+def test_targets_outside_the_workspace_are_refused(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    high = tool_down_pose(400.0, 0.0, 900.0)
+    with pytest.raises(InputError, match=r"z=900.00 mm is above motion.workspace.max_mm z=800.00"):
+        loop.run(MoveTo(high, config))
+    wide = tool_down_pose(-700.0, 0.0, 100.0)
+    with pytest.raises(
+        InputError, match=r"x=-700.00 mm is below motion.workspace.min_mm x=-600.00"
+    ):
+        loop.run(MoveTo(wide, config))
+    assert not loop.moving
+
+
+def test_one_primitive_at_a_time(loop: ControlLoop, cell: Cell, config: Config) -> None:
+    first = loop.run(Retract(20.0, config))
+    with pytest.raises(MotionBusyError, match="Retract is still running"):
+        loop.run(Stop(config))
+    finish(loop, first, 1000)
+    second = loop.run(Stop(config))
+    finish(loop, second, 10, chunk=1)
+    assert second.status is PrimitiveStatus.SUCCEEDED
+
+
+class FollowingRobot:
+    """An in-memory robot for the wall-time loop: the measured pose is the last setpoint."""
+
+    def __init__(self, cycle_time: float) -> None:
+        self._cycle_time = cycle_time
+        self.pose = tool_down_pose(0.0, 0.0, 100.0)
+        self.commands = 0
+        self.stopped = False
+
+    @property
+    def cycle_time(self) -> float:
+        return self._cycle_time
+
+    def read_pose(self) -> FloatArray:
+        return self.pose.copy()
+
+    def command(self, T_world_tool: FloatArray) -> None:
+        self.pose = np.array(T_world_tool)
+        self.commands += 1
+
+    def stop(self) -> None:
+        self.stopped = True
+
+
+class QuietSensor:
+    """A force-torque sensor in free space whose samples are always fresh."""
+
+    def __init__(self) -> None:
+        self._clock = WallClock()
+
+    def latest(self) -> Wrench:
+        return Wrench(np.zeros(3), np.zeros(3), self._clock.now())
+
+    def bias(self) -> None:
+        pass
+
+    def clear_bias(self) -> None:
+        pass
+
+    def is_stale(self, now: float | None = None) -> bool:
+        return False
+
+    def close(self) -> None:
+        pass
+
+
+def wall_time_cell(robot: FollowingRobot) -> Cell:
+    """A wall-clock cell of in-memory devices; the control loop never uses the camera."""
+    return Cell(
+        robot=robot,
+        camera=None,  # type: ignore[arg-type]
+        ft_sensor=QuietSensor(),
+        clock=WallClock(),
+        T_tool_camera=np.eye(4),
+    )
+
+
+def test_step_needs_a_lockstep_cell() -> None:
+    cell = wall_time_cell(FollowingRobot(0.001))
+    loop = ControlLoop(cell, Config())
+    with pytest.raises(RuntimeError, match="lockstep"):
+        loop.step(1)
+
+
+def test_wall_time_loop_runs_primitives_in_its_thread() -> None:
+    robot = FollowingRobot(0.001)
+    cell = wall_time_cell(robot)
+    config = Config()
+    loop = ControlLoop(cell, config)
+    loop.start()
+    try:
+        target = tool_down_pose(2.0, 0.0, 100.0, 0.1)
+        handle = loop.run(MoveTo(target, config))
+        assert handle.wait(10.0)
+        assert handle.status is PrimitiveStatus.SUCCEEDED, handle.reason
+        assert pose_error(robot.read_pose(), target)[0] <= 0.05
+        assert loop.cycles >= handle.metrics.cycles > 0
+        assert len(loop.wakeup_lateness_s()) > 0
+        assert loop.missed_deadlines >= 0
+    finally:
+        loop.close()
+    assert robot.stopped
+    assert robot.commands == loop.cycles

@@ -1,0 +1,293 @@
+"""Polygon maths, scene files, the scene height field and pegs."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from bt_insert.errors import InputError
+from bt_insert.sim import shapes
+from bt_insert.sim.heightfield import LABEL_CLUTTER, LABEL_PEG, LABEL_PLATE, LABEL_TABLE
+from bt_insert.sim.peg import RECESS_MARGIN_MM, peg_for, peg_heightfield
+from bt_insert.sim.scene import builtin_scene_names, load_scene, scene_from_dict
+
+
+@pytest.fixture(scope="module")
+def nuc():
+    return load_scene("nuc-backpanel", seed=7)
+
+
+def _minimal_scene() -> dict:
+    return {
+        "name": "test",
+        "plate": {"size_mm": [100.0, 60.0], "top_z_mm": 70.0},
+        "holes": [
+            {
+                "name": "slot",
+                "at": [-20.0, 0.0],
+                "depth_mm": 6.0,
+                "outline": {"rect": [10.0, 4.0]},
+                "features": [
+                    {
+                        "name": "rib",
+                        "kind": "solid",
+                        "depth_mm": 1.0,
+                        "outline": {"rect": [6.0, 1.0]},
+                    }
+                ],
+            },
+            {"name": "bore", "at": [20.0, 0.0], "depth_mm": 5.0, "outline": {"circle": 5.0}},
+        ],
+    }
+
+
+# --- shapes ------------------------------------------------------------------------------
+
+
+def test_area_orientation_and_centroid() -> None:
+    square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    assert shapes.signed_area(square) == pytest.approx(4.0)
+    assert shapes.signed_area(square[::-1]) == pytest.approx(-4.0)
+    assert shapes.is_ccw(shapes.ensure_ccw(square[::-1]))
+    np.testing.assert_allclose(shapes.centroid(square), [1.0, 1.0])
+    assert shapes.area(shapes.circle(2.0)) == pytest.approx(math.pi, rel=2e-3)
+    assert shapes.area(shapes.stadium(8.34, 2.56)) == pytest.approx(
+        (8.34 - 2.56) * 2.56 + math.pi * 1.28**2, rel=2e-3
+    )
+
+
+def test_points_in_polygon_handles_concave_shapes() -> None:
+    ell = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 1.0], [1.0, 1.0], [1.0, 4.0], [0.0, 4.0]])
+    points = np.array([[0.5, 0.5], [3.0, 0.5], [0.5, 3.0], [3.0, 3.0], [-1.0, 0.5], [2.0, 2.0]])
+    np.testing.assert_array_equal(
+        shapes.points_in_polygon(points, ell), [True, True, True, False, False, False]
+    )
+
+
+def test_self_intersection_detected() -> None:
+    bowtie = np.array([[0.0, 0.0], [2.0, 2.0], [2.0, 0.0], [0.0, 2.0]])
+    assert shapes.is_self_intersecting(bowtie)
+    assert not shapes.is_self_intersecting(shapes.star(5, 10.0, 4.0))
+
+
+def test_offset_moves_every_edge() -> None:
+    grown = shapes.offset_polygon(shapes.rect(10.0, 4.0), 0.2)
+    assert shapes.area(grown) == pytest.approx(10.4 * 4.4)
+    shrunk = shapes.offset_polygon(shapes.rect(10.0, 4.0)[::-1], -0.2)
+    assert shapes.area(shrunk) == pytest.approx(9.6 * 3.6)
+    with pytest.raises(ValueError, match="folds"):
+        shapes.offset_polygon(shapes.rect(10.0, 0.3), -0.2)
+
+
+def test_containment_of_polygons() -> None:
+    outer = shapes.rect(10.0, 4.0)
+    assert shapes.polygon_inside(shapes.rect(6.0, 1.0), outer)
+    assert not shapes.polygon_inside(shapes.rect(6.0, 1.0) + np.array([4.0, 0.0]), outer)
+    assert shapes.polygons_intersect(outer, shapes.rect(2.0, 2.0) + np.array([5.5, 0.0]))
+    assert not shapes.polygons_intersect(outer, shapes.rect(2.0, 2.0) + np.array([7.0, 0.0]))
+
+
+# --- built-in scenes ---------------------------------------------------------------------
+
+
+def test_builtin_scenes_load_with_their_hole_counts() -> None:
+    counts = {"nuc-backpanel": 5, "printed": 8, "puzzle": 14}
+    assert set(counts) <= set(builtin_scene_names())
+    for name, count in counts.items():
+        scene = load_scene(name, seed=3)
+        assert len(scene.holes) == count
+        assert scene.plate.top_z > 50.0  # above the detection height threshold
+        centres = np.array([h.xy for h in scene.holes])
+        gaps = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
+        assert gaps[~np.eye(count, dtype=bool)].min() > 25.0
+        assert all(c.top_z < 50.0 for c in scene.clutter)
+
+
+def test_symmetry_is_derived_from_the_shape(nuc) -> None:
+    period = {h.name: h.spec.symmetry for h in nuc.holes}
+    assert period == pytest.approx(
+        {
+            "hdmi": 2 * math.pi,
+            "usb-a": 2 * math.pi,
+            "usb-c": math.pi,
+            "rj45": 2 * math.pi,
+            "dc-jack": 0.0,
+        }
+    )
+    printed = {h.name: h.spec.symmetry for h in load_scene("printed").holes}
+    assert printed["square"] == pytest.approx(math.pi / 2)
+    assert printed["triangle"] == pytest.approx(2 * math.pi / 3)
+    assert printed["star"] == pytest.approx(2 * math.pi / 5)
+    assert printed["hexagon"] == pytest.approx(math.pi / 3)
+    assert printed["l-shape"] == pytest.approx(2 * math.pi)
+    assert printed["circle"] == 0.0
+
+
+def test_outlines_are_centred_on_their_centroid(nuc) -> None:
+    for hole in nuc.holes:
+        np.testing.assert_allclose(shapes.centroid(hole.spec.outline_mm), [0.0, 0.0], atol=1e-9)
+
+
+def test_placement_is_deterministic_under_a_seed() -> None:
+    a = load_scene("nuc-backpanel", seed=11)
+    b = load_scene("nuc-backpanel", seed=11)
+    c = load_scene("nuc-backpanel", seed=12)
+    np.testing.assert_array_equal(a.holes[0].T_world_hole, b.holes[0].T_world_hole)
+    assert not np.allclose(a.holes[0].T_world_hole, c.holes[0].T_world_hole)
+    nominal = load_scene("nuc-backpanel", seed=11, randomize=False)
+    np.testing.assert_allclose(nominal.plate.T_world_plate[:3, 3], [400.0, 0.0, 70.0])
+    assert nominal.holes[0].yaw == pytest.approx(0.0)
+
+
+# --- height field ------------------------------------------------------------------------
+
+
+def test_height_field_values(nuc) -> None:
+    top = nuc.plate.top_z
+    usb_a, usb_c, rj45, dc = (nuc.hole(n) for n in ("usb-a", "usb-c", "rj45", "dc-jack"))
+    points = np.vstack(
+        [
+            nuc.plate.T_world_plate[:2, 3] + [0.0, 25.0],  # plate, between the holes
+            usb_c.xy,  # USB-C floor
+            usb_a.to_world([[0.0, 1.1]])[0],  # USB-A tongue top
+            usb_a.to_world([[0.0, -2.0]])[0],  # USB-A floor beside the tongue
+            rj45.to_world([[0.0, 4.3]])[0],  # RJ45 latch slot outside the main outline
+            dc.xy,  # DC-jack pin top
+            dc.to_world([[2.5, 0.0]])[0],  # DC-jack bore floor
+            [0.0, -400.0],  # bare table
+        ]
+    )
+    z, label = nuc.height_and_label(points)
+    np.testing.assert_allclose(
+        z, [top, top - 7.0, top - 1.0, top - 10.0, top - 14.0, top - 1.5, top - 9.0, 0.0]
+    )
+    assert label[0] == LABEL_PLATE and label[-1] == LABEL_TABLE
+    assert list(label[1:7]) == [
+        usb_c.label,
+        usb_a.label,
+        usb_a.label,
+        rj45.label,
+        dc.label,
+        dc.label,
+    ]
+    np.testing.assert_array_equal(nuc.height(points), z)
+    np.testing.assert_array_equal(nuc.label(points), label)
+    assert nuc.label(nuc.clutter[0].outline_mm.mean(axis=0, keepdims=True))[0] == LABEL_CLUTTER
+
+
+def test_height_field_range_and_detail_regions(nuc) -> None:
+    low, high = nuc.z_range
+    assert low == pytest.approx(0.0) and high == pytest.approx(nuc.plate.top_z)
+    regions = nuc.detail_regions()
+    assert {r.label for r in regions} >= {h.label for h in nuc.holes}
+    rj45 = nuc.hole("rj45")
+    box = next(r for r in regions if r.label == rj45.label)
+    slot_point = rj45.to_world([[0.0, 4.6]])[0]
+    assert box.xmin <= slot_point[0] <= box.xmax and box.ymin <= slot_point[1] <= box.ymax
+    assert box.zmin == pytest.approx(nuc.plate.top_z - 14.0)
+
+
+def test_height_field_is_vectorised_over_many_points(nuc) -> None:
+    rng = np.random.default_rng(0)
+    points = nuc.plate.T_world_plate[:2, 3] + rng.uniform(-100, 100, (200_000, 2))
+    z = nuc.height(points)
+    assert z.shape == (200_000,)
+    depths = (0.0, 1.0, 1.5, 7.0, 8.0, 9.0, 10.0, 14.0)
+    levels = {0.0, *(c.top_z for c in nuc.clutter), *(nuc.plate.top_z - d for d in depths)}
+    assert set(np.unique(z)) <= levels
+    assert np.count_nonzero(z < nuc.plate.top_z - 0.5) > 0
+
+
+# --- bad scene files ---------------------------------------------------------------------
+
+
+def _write(tmp_path: Path, data: dict) -> str:
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return str(path)
+
+
+def test_minimal_scene_file_loads(tmp_path: Path) -> None:
+    scene = load_scene(_write(tmp_path, _minimal_scene()), seed=0)
+    assert [h.name for h in scene.holes] == ["slot", "bore"]
+    assert scene.holes[0].spec.symmetry == pytest.approx(math.pi)
+
+
+def test_unknown_key_names_file_and_key_path(tmp_path: Path) -> None:
+    data = _minimal_scene()
+    data["holes"][1]["colour"] = "red"
+    path = _write(tmp_path, data)
+    with pytest.raises(InputError, match=r"bad\.yaml: holes\.1\.colour: Extra inputs"):
+        load_scene(path)
+
+
+def test_self_intersecting_outline_is_rejected(tmp_path: Path) -> None:
+    data = _minimal_scene()
+    data["holes"][1]["outline"] = {"polygon": [[0, 0], [4, 4], [4, 0], [0, 4]]}
+    with pytest.raises(
+        InputError, match=r"bad\.yaml: holes\.1\.outline: polygon is self-intersecting"
+    ):
+        load_scene(_write(tmp_path, data))
+
+
+def test_solid_feature_outside_its_hole_is_rejected(tmp_path: Path) -> None:
+    data = _minimal_scene()
+    data["holes"][0]["features"][0]["outline"] = {"rect": [6.0, 1.0], "at": [4.0, 0.0]}
+    with pytest.raises(
+        InputError, match=r"holes\.0\.features\.0\.outline: solid feature 'rib' is not inside"
+    ):
+        load_scene(_write(tmp_path, data))
+
+
+def test_non_positive_depth_and_overlap_are_rejected(tmp_path: Path) -> None:
+    data = _minimal_scene()
+    data["holes"][1]["depth_mm"] = 0.0
+    with pytest.raises(InputError, match=r"holes\.1\.depth_mm: Input should be greater than 0"):
+        scene_from_dict(data, "bad.yaml")
+    data = _minimal_scene()
+    data["holes"][1]["at"] = [-16.0, 1.0]
+    with pytest.raises(InputError, match=r"holes\.1: hole 'bore' overlaps holes\.0"):
+        scene_from_dict(data, "bad.yaml")
+    data = _minimal_scene()
+    data["holes"][0]["features"][0]["depth_mm"] = 6.0
+    with pytest.raises(InputError, match=r"features\.0\.depth_mm: solid 'rib' top"):
+        scene_from_dict(data, "bad.yaml")
+
+
+def test_unknown_scene_name_lists_the_builtins() -> None:
+    with pytest.raises(InputError, match="nuc-backpanel"):
+        load_scene("no-such-scene")
+
+
+# --- pegs --------------------------------------------------------------------------------
+
+
+def test_peg_is_the_hole_shrunk_by_the_clearance(nuc) -> None:
+    hole = nuc.hole("usb-a").spec
+    peg = peg_for(hole)
+    assert shapes.area(peg.outline_mm) == pytest.approx(12.1 * 5.3)
+    (recess,) = peg.recesses
+    assert shapes.area(recess.outline_mm) == pytest.approx(11.4 * 2.4)
+    assert recess.height_mm == pytest.approx(9.0 + RECESS_MARGIN_MM)
+    assert peg.symmetry == hole.symmetry
+    rj45 = peg_for(nuc.hole("rj45").spec)
+    (tab,) = rj45.tabs
+    assert shapes.area(tab.outline_mm) == pytest.approx(3.6 * 1.1)
+    assert tab.height_mm == 0.0
+
+
+def test_peg_heightfield_shows_the_tip_face_and_recesses(nuc) -> None:
+    peg = peg_for(nuc.hole("dc-jack").spec)
+    field = peg_heightfield(peg)
+    points = np.array([[2.5, 0.0], [0.0, 0.0], [5.0, 0.0]])
+    np.testing.assert_allclose(
+        field.height(points), [0.0, -peg.recesses[0].height_mm, -peg.length_mm]
+    )
+    np.testing.assert_array_equal(field.label(points), [LABEL_PEG, LABEL_PEG, LABEL_TABLE])
+    assert field.z_range == (-peg.length_mm, 0.0)
+    (region,) = field.detail_regions()
+    assert region.label == LABEL_PEG and region.xmax == pytest.approx(2.95, abs=1e-3)
