@@ -2,14 +2,19 @@
 
 Part 1 drives every primitive against a contact spring (the measured pose is the commanded
 one) and times its ``update`` per cycle, against a bare six-axis ruckig update streamed the
-same way as the baseline. Part 2 runs the real :class:`ControlLoop` thread on wall time at
-3.5 ms and at 1 ms, each for ``--seconds`` (30 by default), with a robot that records its
-setpoints and a sensor that reads the same spring, while a spiral search runs in contact;
-it reports the deadline-miss rate and the wake-up jitter.
+same way as the baseline, in thread CPU time (``time.thread_time``, so time lost to other
+processes on a shared machine does not count), best of five runs.
+
+Part 2 runs the real :class:`ControlLoop` thread on wall time at 3.5 ms and at 1 ms, each
+for ``--seconds`` (30 by default), with a robot that records its setpoints and a sensor
+that reads the same spring, while a spiral search runs in contact; it reports the
+deadline-miss rate and the wake-up jitter, first with normal scheduling (the default
+configuration), then for ``--realtime-seconds`` with ``motion.realtime_priority: 50``
+(``SCHED_FIFO``) where the system allows it.
 
 Run: ``.venv/bin/python benchmarks/bench_control_loop.py [--seconds 30]``. The last line is
-``cycle_us_spiral=... miss_rate_3500us=... miss_rate_1000us=... jitter_p99_us=...`` where
-the jitter is the larger p99 of the two runs.
+``cycle_us_spiral=... miss_rate_3500us=... miss_rate_1000us=... jitter_p99_us=...`` for the
+default configuration; the jitter is the larger p99 of its two runs.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 import ruckig
@@ -38,6 +44,8 @@ from bt_insert.motion.trajectory import MotionState
 PLATE_Z = 97.0
 STIFFNESS_N_PER_MM = 40.0
 START = tool_down_pose(0.0, 0.0, 100.0, 0.0)
+COMPUTE_CYCLES = 3000
+COMPUTE_REPEATS = 5
 
 
 def spring_wrench(pose: FloatArray, timestamp: float) -> Wrench:
@@ -49,15 +57,15 @@ def spring_wrench(pose: FloatArray, timestamp: float) -> Wrench:
 def time_primitive(
     primitive: Primitive, start: MotionState, cycle_time: float, cycles: int
 ) -> tuple[float, MotionState]:
-    """Mean ``update`` time in microseconds over at most ``cycles`` cycles."""
+    """Mean ``update`` time in microseconds over at most ``cycles`` cycles, and the end state."""
     primitive.begin(start, cycle_time, 0.0)
     pose, t, spent, n = start.pose, 0.0, 0.0, 0
     state = start
     for _ in range(cycles):
         wrench = spring_wrench(pose, t)
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         state = primitive.update(pose, wrench, t)
-        spent += time.perf_counter() - t0
+        spent += time.thread_time() - t0
         n += 1
         pose = state.pose
         t += cycle_time
@@ -77,31 +85,32 @@ def time_bare_ruckig(cycle_time: float, cycles: int) -> float:
     spent = 0.0
     for k in range(cycles):
         angle = 0.01 * k
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         inp.target_position = [5.0 * math.cos(angle), 5.0 * math.sin(angle), 100.0, 0.0, 0.0, 0.0]
         otg.update(inp, out)
         out.pass_to_input(inp)
-        spent += time.perf_counter() - t0
+        spent += time.thread_time() - t0
     return spent / cycles * 1e6
 
 
 def compute_benchmark(config: Config) -> dict[str, float]:
-    """Per-cycle compute of each primitive in microseconds."""
+    """Per-cycle compute of each primitive and of bare ruckig, microseconds."""
     dt = config.cell.cycle_time_s
-    cycles = 3000
+    n = COMPUTE_CYCLES
     rest = MotionState.at_rest(START)
-    results: dict[str, float] = {"ruckig": time_bare_ruckig(dt, cycles)}
     far = make_transform(rot_z(1.0) @ rot_x(math.pi - 0.3), [250.0, -150.0, 300.0])
-    results["MoveTo"], _ = time_primitive(MoveTo(far, config), rest, dt, cycles)
-    results["GuardedDescend"], contact = time_primitive(GuardedDescend(config), rest, dt, cycles)
+    _, contact = time_primitive(GuardedDescend(config), rest, dt, n)
     contact_z = float(contact.position[2])
-    results["SpiralSearch"], _ = time_primitive(
-        SpiralSearch(contact_z, config), contact, dt, cycles
-    )
-    results["Retract"], _ = time_primitive(Retract(40.0, config), rest, dt, cycles)
     moving = MotionState(START, np.array([120.0, -40.0, 30.0, 0.0, 0.0, 0.5]), np.zeros(6))
-    results["Stop"], _ = time_primitive(Stop(config), moving, dt, cycles)
-    return results
+    runs: dict[str, Callable[[], float]] = {
+        "ruckig": lambda: time_bare_ruckig(dt, n),
+        "MoveTo": lambda: time_primitive(MoveTo(far, config), rest, dt, n)[0],
+        "GuardedDescend": lambda: time_primitive(GuardedDescend(config), rest, dt, n)[0],
+        "SpiralSearch": lambda: time_primitive(SpiralSearch(contact_z, config), contact, dt, n)[0],
+        "Retract": lambda: time_primitive(Retract(40.0, config), rest, dt, n)[0],
+        "Stop": lambda: time_primitive(Stop(config), moving, dt, n)[0],
+    }
+    return {name: min(run() for _ in range(COMPUTE_REPEATS)) for name, run in runs.items()}
 
 
 class RecordingRobot:
@@ -183,6 +192,7 @@ def wall_clock_run(config: Config, cycle_time: float, seconds: float) -> dict[st
         lateness = loop.wakeup_lateness_s()[skip:] * 1e6
         steps = np.linalg.norm(np.diff(np.array(robot.setpoints[-cycles:]), axis=0), axis=1)
         spiral_running = not spiral.done
+        realtime = loop.realtime
     finally:
         loop.close()
     return {
@@ -192,34 +202,51 @@ def wall_clock_run(config: Config, cycle_time: float, seconds: float) -> dict[st
         "jitter_p99_us": float(np.percentile(lateness, 99)),
         "max_step_mm": float(steps.max()) if steps.size else 0.0,
         "spiral_running": float(spiral_running),
+        "realtime": float(realtime),
     }
+
+
+def print_run(title: str, run: dict[str, float]) -> None:
+    """One line per wall-clock run."""
+    print(
+        f"{title}: {int(run['cycles'])} cycles, miss rate {run['miss_rate']:.5f}, "
+        f"jitter p50 {run['jitter_p50_us']:.1f} us p99 {run['jitter_p99_us']:.1f} us, "
+        f"largest setpoint step {run['max_step_mm']:.4f} mm, "
+        f"spiral still running: {bool(run['spiral_running'])}"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
     """Runs both parts and prints the summary line last."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=30.0, help="wall-clock run per cycle time")
+    parser = argparse.ArgumentParser(description="control-loop benchmark")
+    parser.add_argument("--seconds", type=float, default=30.0, help="wall-clock run per cycle")
+    parser.add_argument(
+        "--realtime-seconds", type=float, default=10.0, help="SCHED_FIFO run per cycle"
+    )
     args = parser.parse_args(argv)
     config = Config()
 
     compute = compute_benchmark(config)
     baseline = compute["ruckig"]
-    print(f"bare ruckig 6-axis update: {baseline:.1f} us/cycle (baseline)")
+    print(f"bare ruckig 6-axis update: {baseline:.1f} us/cycle (baseline, best of 5)")
     for name, value in compute.items():
         if name != "ruckig":
             print(f"{name:>15}: {value:7.1f} us/cycle  ratio {value / baseline:5.1f}x")
 
     runs: dict[int, dict[str, float]] = {}
     for cycle_us in (3500, 1000):
-        run = wall_clock_run(config, cycle_us * 1e-6, args.seconds)
-        runs[cycle_us] = run
-        print(
-            f"wall clock {cycle_us} us: {int(run['cycles'])} cycles, "
-            f"miss rate {run['miss_rate']:.5f}, jitter p50 {run['jitter_p50_us']:.1f} us "
-            f"p99 {run['jitter_p99_us']:.1f} us, "
-            f"largest setpoint step {run['max_step_mm']:.4f} mm, spiral still running: "
-            f"{bool(run['spiral_running'])}"
-        )
+        runs[cycle_us] = wall_clock_run(config, cycle_us * 1e-6, args.seconds)
+        print_run(f"wall clock {cycle_us} us, normal scheduling", runs[cycle_us])
+    realtime = config.model_copy(
+        update={"motion": config.motion.model_copy(update={"realtime_priority": 50})}
+    )
+    for cycle_us in (3500, 1000):
+        run = wall_clock_run(realtime, cycle_us * 1e-6, args.realtime_seconds)
+        if not run["realtime"]:
+            print("SCHED_FIFO not permitted here: realtime runs skipped")
+            break
+        print_run(f"wall clock {cycle_us} us, SCHED_FIFO 50", run)
+
     jitter_p99 = max(run["jitter_p99_us"] for run in runs.values())
     print(
         f"cycle_us_spiral={compute['SpiralSearch']:.1f} "

@@ -33,12 +33,14 @@ class DetectionConfig(Section):
     z_threshold_mm: float = Field(50.0, description="Masks whose mean height is below are dropped")
     overview_height_mm: float = Field(500.0, gt=0, description="Camera height above the table")
     overview_xy_mm: tuple[float, float] = Field(
-        (0.0, 0.0), description="World xy above which the overview is taken (rough hole area)"
+        (400.0, 0.0), description="World xy above which the overview is taken (rough hole area)"
     )
     min_hole_area_mm2: float = Field(3.0, gt=0)
     max_hole_area_mm2: float = Field(1500.0, gt=0)
     plane_distance_mm: float = Field(1.0, gt=0, description="RANSAC inlier distance")
-    below_plane_mm: float = Field(1.5, gt=0, description="Depth below the plate that marks a hole")
+    below_plane_mm: float = Field(
+        3.0, gt=0, description="Depth below the plate that marks a hole (4 sigma of D435 noise at 0.5 m)"
+    )
     ring_width_mm: float = Field(3.0, gt=0, description="Ring around a hole for the plate plane")
 
     @model_validator(mode="after")
@@ -106,9 +108,9 @@ class GeometricConfig(Section):
     yes_threshold: float = Field(0.75, gt=0, lt=1, description="Fit score where Yes and No are even")
     temperature: float = Field(0.05, gt=0, description="Width of the fit-score logistic")
     peg_mirror: Literal["horizontal", "vertical", "none"] = Field(
-        "horizontal", description="Mirror of the peg view (seen from below) relative to the hole's"
+        "none", description="Mirror left in peg views (camera views are un-mirrored already)"
     )
-    max_rotation_error_deg: float = Field(15.0, ge=0, description="Misalignment searched per yaw rotation")
+    max_rotation_error_deg: float = Field(45.0, ge=0, description="Misalignment searched per yaw rotation")
     collision_tolerance_mm: float = Field(0.3, ge=0, description="Peg overlap this thin is not a collision")
 
 
@@ -193,6 +195,9 @@ class MotionConfig(Section):
     settle_timeout_s: float = Field(
         0.5, gt=0, description="A move still out of tolerance this long after its trajectory fails"
     )
+    realtime_priority: int = Field(
+        0, ge=0, le=99, description="SCHED_FIFO priority of the wall-time loop thread (0 = normal)"
+    )
     admittance: AdmittanceConfig = AdmittanceConfig()
     workspace: WorkspaceConfig = WorkspaceConfig()
 
@@ -274,6 +279,7 @@ class RobotDriverConfig(Section):
     max_step_mm: float = Field(default=1.0, gt=0, description="Largest translation per cycle")
     max_step_deg: float = Field(default=0.5, gt=0, description="Largest rotation per cycle")
     timeout_periods: int = Field(default=2, ge=1, description="Cycles without reply -> fault")
+    reply_window_periods: float = Field(default=1.0, gt=0, description="Wait for each reply")
     connect_timeout_s: float = Field(default=2.0, gt=0, description="Wait for the handshake")
     filter_ms: int = Field(default=10, ge=0, description="Mxt filter time constant")
     T_world_base: list[list[float]] = Field(default_factory=_identity)

@@ -191,6 +191,7 @@ def run_tree(
     tree.add_post_tick_handler(log.record)
     wall0, clock0 = time.perf_counter(), cell.clock.now()
     files: dict[str, Path] = {"log": log.path}
+    error: BaseException | None = None
     try:
         tree.setup(context=context)
         loop.start()
@@ -208,10 +209,12 @@ def run_tree(
                 loop.step(cycles)
             else:
                 time.sleep(config.tree.tick_period_s)
+    except BaseException as raised:
+        # The files below are still written so the log of a crashed episode is complete.
+        error = raised
     finally:
         if root.status == Status.RUNNING:
             root.stop(Status.INVALID)
-        loop.settle()
         context.worker.close()
         loop.close()
         cell.close()
@@ -250,6 +253,8 @@ def run_tree(
     summary_path = out_dir / "summary.json"
     files["summary"] = summary_path
     summary_path.write_text(json.dumps(result.to_dict(), indent=2), encoding="utf-8")
+    if error is not None:
+        raise error
     return result
 
 

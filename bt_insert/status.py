@@ -13,6 +13,7 @@ through the same code (``bt-insert render LOG --tick K``).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -38,7 +39,10 @@ _SUMMARY_LIMIT = 240
 
 
 def summarise(value: Any) -> str:
-    """Short, JSON-safe text for a blackboard value (arrays become shape and dtype).
+    """Short, JSON-safe text for a blackboard value.
+
+    Arrays become their shape and dtype, dataclasses show only their scalar fields, so
+    images and masks never reach the log and a summary stays cheap to compute every tick.
 
     Args:
         value: Any value stored on the blackboard.
@@ -46,21 +50,35 @@ def summarise(value: Any) -> str:
     Returns:
         At most a few hundred characters describing it.
     """
-    if isinstance(value, np.ndarray):
-        return f"ndarray{value.shape} {value.dtype}"
+    return _summary(value, depth=0)[:_SUMMARY_LIMIT]
+
+
+def _summary(value: Any, depth: int) -> str:
+    if value is None or isinstance(value, bool | int | str):
+        return repr(value)
     if isinstance(value, float):
         return f"{value:.4g}"
-    if isinstance(value, list | tuple) and value and not isinstance(value[0], int | float | str):
-        return f"{type(value).__name__}[{len(value)}]: " + ", ".join(summarise(v) for v in value[:4])[
-            :_SUMMARY_LIMIT
-        ]
+    if isinstance(value, np.ndarray):
+        if value.size <= 6:
+            return np.array2string(value, precision=3, separator=", ")
+        return f"ndarray{value.shape} {value.dtype}"
+    if depth >= 2:
+        return type(value).__name__
+    if isinstance(value, list | tuple):
+        head = ", ".join(_summary(v, depth + 1) for v in value[:4])
+        more = ", ..." if len(value) > 4 else ""
+        return f"{type(value).__name__}[{len(value)}]: {head}{more}"
     if isinstance(value, dict):
-        inner = ", ".join(f"{k}: {summarise(v)}" for k, v in list(value.items())[:4])
-        return ("{" + inner + "}")[:_SUMMARY_LIMIT]
-    text = getattr(value, "summary", None)
-    if callable(text):
-        return str(text())[:_SUMMARY_LIMIT]
-    return repr(value)[:_SUMMARY_LIMIT]
+        inner = ", ".join(f"{k}: {_summary(v, depth + 1)}" for k, v in list(value.items())[:4])
+        return "{" + inner + "}"
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        scalars = []
+        for item in dataclasses.fields(value):
+            field_value = getattr(value, item.name)
+            if field_value is None or isinstance(field_value, bool | int | float | str):
+                scalars.append(f"{item.name}={_summary(field_value, depth + 1)}")
+        return f"{type(value).__name__}({', '.join(scalars)})"
+    return type(value).__name__
 
 
 def _kind(behaviour: py_trees.behaviour.Behaviour) -> str:
@@ -81,7 +99,7 @@ def snapshot(
     tick: int,
     time_s: float,
     visited: Iterable[str] = (),
-    blackboard: Mapping[str, Any] | None = None,
+    blackboard: Mapping[str, str] | None = None,
     changed_keys: Iterable[str] = (),
 ) -> dict[str, Any]:
     """Captures the tree's state as a py_trees_js snapshot.
@@ -91,7 +109,7 @@ def snapshot(
         tick: Tick count.
         time_s: Clock time in seconds.
         visited: Ids of the behaviours visited in this tick, in order.
-        blackboard: Key to value of the blackboard entries to include.
+        blackboard: Key to summary text (see :func:`summarise`) of the entries to include.
         changed_keys: Keys whose values changed since the previous logged snapshot.
 
     Returns:
@@ -117,7 +135,7 @@ def snapshot(
         "visited_path": list(visited),
         "blackboard": {
             "behaviours": {},
-            "data": {k: summarise(v) for k, v in (blackboard or {}).items()},
+            "data": dict(blackboard or {}),
         },
         "blackboard_changed": sorted(changed_keys),
     }
@@ -160,8 +178,7 @@ class TickLog:
         """
         root = tree.root
         state = {str(n.id): (n.status.value, n.feedback_message) for n in root.iterate()}
-        board = self._board()
-        texts = {k: summarise(v) for k, v in board.items()}
+        texts = {k: summarise(v) for k, v in self._board().items()}
         changed = [k for k, t in texts.items() if self._previous_board.get(k) != t]
         if not force and state == self._previous and not changed:
             return False
@@ -171,7 +188,7 @@ class TickLog:
             tick=tree.count,
             time_s=float(self._clock_now()),
             visited=visited,
-            blackboard=board,
+            blackboard=texts,
             changed_keys=changed,
         )
         self._file.write(json.dumps(snap) + "\n")

@@ -9,10 +9,10 @@ data. :class:`MelfaRobot` is the PC side of that exchange:
   the current pose and structural flags from the answer.
 * :meth:`MelfaRobot.command`, called once per cycle by the control loop, sends one move
   command (counter incremented, structural flags copied from the latest feedback) and
-  waits at most one cycle for its reply.
+  waits at most ``reply_window_periods`` cycles (default one) for its reply.
 * Replies of the wrong size or with a counter other than the one just sent are rejected
-  and counted. When no valid reply arrives for ``timeout_periods`` cycles in a row the
-  robot is faulted: streaming stops and every later command raises.
+  and counted. When ``timeout_periods`` commands in a row (one per cycle) get no valid
+  reply the robot is faulted: streaming stops and every later command raises.
 * A setpoint further than ``max_step_mm`` / ``max_step_deg`` from the previous one is
   refused before anything is sent.
 * :meth:`MelfaRobot.close` sends the end command, which makes ``Mxt`` return.
@@ -61,7 +61,7 @@ class LinkStats:
     Attributes:
         sent: Datagrams sent (null, move and end commands).
         replies: Valid replies accepted.
-        missed: Commands that got no valid reply within one cycle.
+        missed: Commands that got no valid reply within the reply window.
         malformed: Datagrams rejected for their size.
         wrong_counter: Datagrams rejected because their CCount was not the one sent.
     """
@@ -251,7 +251,7 @@ class MelfaRobot:
         self._send(move_pose_command(pose, self._counter, MONITORS))
         with self._lock:
             self._last_sent = target
-        reply = self._await_reply(self._counter, self._cycle_deadline())
+        reply = self._await_reply(self._counter, self._reply_deadline())
         self._counter += 1
         if reply is not None:
             self._consecutive_misses = 0
@@ -261,9 +261,10 @@ class MelfaRobot:
         self._consecutive_misses += 1
         if self._consecutive_misses >= self._config.timeout_periods:
             self._fault = (
-                f"MELFA {self.endpoint}: no valid reply for {self._consecutive_misses} "
-                f"cycles of {self._cycle * 1e3:.1f} ms (cell.robot.timeout_periods = "
-                f"{self._config.timeout_periods}); streaming stopped"
+                f"MELFA {self.endpoint}: no valid reply to {self._consecutive_misses} "
+                f"consecutive commands ({self._cycle * 1e3:.1f} ms cycle, "
+                f"cell.robot.timeout_periods = {self._config.timeout_periods}); "
+                "streaming stopped"
             )
             raise DeviceError(self._fault)
 
@@ -302,7 +303,7 @@ class MelfaRobot:
         deadline = time.monotonic() + self._config.connect_timeout_s
         while time.monotonic() < deadline:
             self._send(null_command(self._counter, MONITORS))
-            reply = self._await_reply(self._counter, min(self._cycle_deadline(), deadline))
+            reply = self._await_reply(self._counter, min(self._reply_deadline(), deadline))
             if reply is not None:
                 return reply
         raise DeviceError(
@@ -311,8 +312,8 @@ class MelfaRobot:
             f"with ENET:{self._config.pc_address} (`bt-insert cell melfa-program`)?"
         )
 
-    def _cycle_deadline(self) -> float:
-        return time.monotonic() + self._cycle
+    def _reply_deadline(self) -> float:
+        return time.monotonic() + self._config.reply_window_periods * self._cycle
 
     def _require_socket(self) -> socket.socket:
         if self._sock is None:

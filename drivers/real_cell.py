@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from bt_insert.drivers.melfa import MelfaRobot
-from bt_insert.drivers.realsense import RealSenseCamera
-
 from bt_insert.cell import Cell, WallClock
 from bt_insert.config import Config
+from bt_insert.drivers.melfa import MelfaRobot
+from bt_insert.drivers.realsense import RealSenseCamera
 
 
 def build_real_cell(config: Config) -> Cell:

@@ -1,9 +1,10 @@
 """A loopback MELFA controller for the tests: UDP on 127.0.0.1 speaking MXTCMD.
 
-Every move command is handed to an arm; every reply carries the arm's pose as both the
-commanded pose (slot RecvType) and the encoder pose (RecvType1). The default arm tracks
+Every move command is handed to an arm. A reply carries the last commanded pose in the
+commanded-pose slot and the arm's pose in the encoder-pose slot. The default arm tracks
 its setpoints exactly, so the emulated pose is the integral of the commanded steps; the
-simulated cell's arm can be plugged in instead (one cycle of lag, contact forces). An arm
+simulated cell's arm can be plugged in instead (it moves at its next cycle, so the encoder
+pose lags the command by one cycle, as a real arm lags its setpoints). An arm
 that refuses a setpoint puts the emulator into an alarm: it stops answering, as a
 controller in error does. Faults are injected per CCount with :meth:`MelfaEmulator.inject`.
 """
@@ -97,6 +98,7 @@ class MelfaEmulator:
         self._sock.bind(("127.0.0.1", 0))
         self._sock.settimeout(0.05)
         self._arm: Arm = arm if arm is not None else TrackingArm(xyzabc)
+        self._commanded = self._arm.read_pose()
         self._flags = (sflg1, sflg2)
         self._faults: dict[int, Fault] = {}
         self._held: bytes | None = None
@@ -179,12 +181,13 @@ class MelfaEmulator:
             if self.alarm is not None:
                 return []
             if packet.command == Command.MOVE and packet.send_type == DataType.POSE:
-                commanded = PoseData.unpack(packet.data[0])
+                commanded = transform_from_xyzabc(PoseData.unpack(packet.data[0]).xyzabc)
                 try:
-                    self._arm.command(transform_from_xyzabc(commanded.xyzabc))
+                    self._arm.command(commanded)
                 except DeviceError as error:
                     self.alarm = str(error)
                     return []
+                self._commanded = commanded
             reply = self._reply(packet)
             fault = self._faults.pop(packet.c_count, None)
             held, self._held = self._held, None
@@ -205,13 +208,16 @@ class MelfaEmulator:
         out.append(reply)
         return out
 
+    def _pose_block(self, T_base_tool: NDArray[np.float64]) -> bytes:
+        x, y, z, a, b, c = (float(v) for v in xyzabc_from_transform(T_base_tool))
+        return PoseData((x, y, z, a, b, c), 0.0, 0.0, *self._flags).pack()
+
     def _reply(self, packet: MxtPacket) -> bytes:
-        x, y, z, a, b, c = (float(v) for v in xyzabc_from_transform(self._arm.read_pose()))
-        block = PoseData((x, y, z, a, b, c), 0.0, 0.0, *self._flags).pack()
-        data = tuple(
-            block if t in (DataType.POSE, DataType.ENCODER_POSE) else bytes(40)
-            for t in packet.recv_types
-        )
+        blocks = {
+            DataType.POSE: self._pose_block(self._commanded),
+            DataType.ENCODER_POSE: self._pose_block(self._arm.read_pose()),
+        }
+        data = tuple(blocks.get(DataType(t), bytes(40)) for t in packet.recv_types)
         return MxtPacket(
             command=packet.command,
             send_type=packet.send_type,

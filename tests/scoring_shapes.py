@@ -2,7 +2,8 @@
 
 A hole is an outline (the opening in a plate) with optional solid features inside (a
 tongue, a pin). Its mating peg has material where the hole is free and a recess where the
-hole is solid, and is seen from below, so its cross view is mirrored left-right.
+hole is solid. The peg is seen from below; like perception's peg views, the view is
+mirrored back left-right by default so it shows the peg as seen from above.
 """
 
 from __future__ import annotations
@@ -153,6 +154,7 @@ def peg_view(
     size_px: int = 200,
     with_depth: bool = True,
     with_scale: bool = True,
+    as_seen_from_below: bool = False,
 ) -> View:
     """View from below of the peg that mates with hole ``name``.
 
@@ -164,19 +166,32 @@ def peg_view(
         size_px: Side of the square crop.
         with_depth: Include a depth crop.
         with_scale: Set ``mm_per_px`` on the view.
+        as_seen_from_below: Keep the camera's mirror image instead of un-mirroring it.
 
     Returns:
-        The (mirrored) view.
+        The view; depth is the distance from the camera below the tip.
     """
     centre = (size_px / 2, size_px / 2)
     image = np.full((size_px, size_px, 3), 30, np.uint8)
     depth = np.zeros((size_px, size_px), np.float32)
     outline, solids = CONNECTORS[name]
-    _fill(image, _to_pixels(outline, angle_deg, True, mm_per_px, centre), (200, 200, 200))
-    _fill(depth, _to_pixels(outline, angle_deg, True, mm_per_px, centre), TIP_DEPTH_MM)
+    _fill(
+        image,
+        _to_pixels(outline, angle_deg, as_seen_from_below, mm_per_px, centre),
+        (200, 200, 200),
+    )
+    _fill(
+        depth, _to_pixels(outline, angle_deg, as_seen_from_below, mm_per_px, centre), TIP_DEPTH_MM
+    )
     for solid in solids:
-        _fill(image, _to_pixels(solid, angle_deg, True, mm_per_px, centre), (90, 90, 90))
-        _fill(depth, _to_pixels(solid, angle_deg, True, mm_per_px, centre), RECESS_DEPTH_MM)
+        _fill(
+            image, _to_pixels(solid, angle_deg, as_seen_from_below, mm_per_px, centre), (90, 90, 90)
+        )
+        _fill(
+            depth,
+            _to_pixels(solid, angle_deg, as_seen_from_below, mm_per_px, centre),
+            RECESS_DEPTH_MM,
+        )
     return View(
         image=image,
         kind="cross",

@@ -183,3 +183,26 @@ def test_run_one_placement_two_pegs_same_with_two_workers(tmp_path: Path) -> Non
     for data in (saved, parallel):
         data.pop("run")
     assert parallel == saved
+
+
+def test_figures_from_a_summary(tmp_path: Path) -> None:
+    import cv2
+
+    from bt_insert.eval.e2e import CAUSES
+    from bt_insert.eval.figures import plot_failure_breakdown, plot_success_by_connector
+
+    episodes = [
+        _episode("hdmi", True, True, [None], 1.0),
+        _episode("rj45", False, False, ["yaw"], 2.0),
+    ]
+    per = summarise(episodes)["per_connector"]
+    bars = plot_success_by_connector(
+        {k: v["first_attempt"] for k, v in per.items()},
+        {k: v["with_retries"] for k, v in per.items()},
+        {k: v["episodes"] for k, v in per.items()},
+        tmp_path / "bars.png",
+    )
+    causes = plot_failure_breakdown({"first attempt": {"yaw": 1}}, CAUSES, tmp_path / "causes.png")
+    for path in (bars, causes):
+        image = cv2.imread(str(path))
+        assert image is not None and image.shape[1] > 300

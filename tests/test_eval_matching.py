@@ -137,3 +137,35 @@ def test_run_on_drawn_photos_writes_results_and_figures(tmp_path: Path) -> None:
     assert saved["categories"]["drawn"]["top1"] == 4 and saved["scorer"] == "default"
     image = cv2.imread(str(files["confusion_drawn"]))
     assert image is not None and image.shape[0] > 200 and image.shape[1] > 200
+
+
+def test_vlm_variants_run_on_a_tiny_model(tmp_path: Path) -> None:
+    torch = pytest.importorskip("torch")
+    from tiny_vlm import build_tiny_llava_onevision
+
+    from bt_insert.config import ScoringConfig, VLMConfig
+
+    model = build_tiny_llava_onevision(tmp_path / "model")
+    scoring = ScoringConfig(vlm=VLMConfig(model_path=str(model), device="cpu", dtype="float32"))
+    shapes = ["square", "circle", "bar"]
+    pegs = {s: ViewPair(_photo(s, True, "cross"), _photo(s, True, "angled")) for s in shapes}
+    holes = {s: ViewPair(_photo(s, False, "cross"), _photo(s, False, "angled")) for s in shapes}
+    write_category(tmp_path / "data", "drawn", pegs, holes, {s: s for s in shapes})
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for variant in ("cross", "feature", "noprob"):
+            report, _ = run_matching(
+                tmp_path / "data", scorer="vlm", variant=variant, scoring=scoring, progress=False
+            )
+            (result,) = report.categories
+            assert [len(row) for row in result.answers] == [3, 3, 3]
+            limit = 1 if variant == "noprob" else 3
+            assert all(len(ranking) <= limit for ranking in result.rankings)
+        # Photos have no depth sidecar, so the three-view prompt cannot be built.
+        with pytest.raises(InputError, match="depth"):
+            run_matching(
+                tmp_path / "data", scorer="vlm", variant="three", scoring=scoring, progress=False
+            )
+    finally:
+        torch.set_num_threads(threads)

@@ -32,12 +32,14 @@ def emulator() -> Iterator[MelfaEmulator]:
 
 
 def make_robot(port: int, **overrides: object) -> MelfaRobot:
-    # Q-type (7.1 ms) gives a loaded test machine slack on every reply window.
+    # A reply window of 20 cycles keeps scheduling hiccups of a loaded test machine from
+    # counting as lost replies; the injected faults never answer at all.
     settings: dict[str, object] = {
         "address": "127.0.0.1",
         "port": port,
         "controller": "Q",
         "connect_timeout_s": 1.0,
+        "reply_window_periods": 20.0,
     }
     settings.update(overrides)
     return MelfaRobot(RobotDriverConfig.model_validate(settings))
@@ -135,7 +137,7 @@ def test_two_lost_replies_fault_and_stop_streaming(
     emulator.inject(3, Fault.LOST)
     robot.command(base)
     robot.command(base)
-    with pytest.raises(DeviceError, match="no valid reply for 2 cycles"):
+    with pytest.raises(DeviceError, match="no valid reply to 2 consecutive commands"):
         robot.command(base)
     assert robot.fault is not None and "streaming stopped" in robot.fault
     sent = len(emulator.moves())

@@ -7,6 +7,7 @@ import struct
 
 import numpy as np
 import pytest
+
 from bt_insert.drivers.melfa_protocol import (
     PACKET_SIZE,
     Command,

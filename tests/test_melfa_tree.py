@@ -23,7 +23,10 @@ def test_insertion_tree_runs_through_the_melfa_driver(tmp_path: Path) -> None:
     cell = build_sim_cell(config)
     sim_arm = cell.robot
     emulator = MelfaEmulator(arm=sim_arm).start()
-    robot = MelfaRobot(RobotDriverConfig(address="127.0.0.1", port=emulator.port, controller="D"))
+    settings = RobotDriverConfig(
+        address="127.0.0.1", port=emulator.port, controller="D", reply_window_periods=30.0
+    )
+    robot = MelfaRobot(settings)
     try:
         robot.connect()
     except BaseException:

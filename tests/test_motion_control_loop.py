@@ -162,6 +162,23 @@ def test_spiral_finds_the_hole_from_a_lateral_offset(peg: str, offset: tuple[flo
         cell.close()
 
 
+def test_a_well_aimed_peg_drops_in_during_the_descent(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    hole = cell.ground_truth.scene.hole(config.sim.peg)
+    finish(loop, loop.run(MoveTo(above(cell, hole.name, 3.0), config)), 2000)
+    descend = loop.run(GuardedDescend(config, expected_surface_z_mm=hole.top_z))
+    finish(loop, descend, 2000)
+    assert descend.status is PrimitiveStatus.SUCCEEDED, descend.reason
+    assert "entered the hole" in descend.reason
+    assert descend.metrics.contact_height_mm == hole.top_z
+    spiral = loop.run(SpiralSearch(hole.top_z, config))
+    finish(loop, spiral, 10, chunk=1)
+    assert spiral.status is PrimitiveStatus.SUCCEEDED, spiral.reason
+    assert spiral.metrics.spiral_turns == 0.0
+    assert cell.ground_truth.inserted_hole is hole
+
+
 # What fails here is the extent of the spiral, not its speed: walking it at 10 mm/s instead
 # of 4 keeps the whole 157 mm spiral to ~4500 cycles.
 @pytest.mark.parametrize(

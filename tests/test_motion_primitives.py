@@ -138,9 +138,11 @@ def test_retract_rises_straight_up_keeping_xy_and_orientation() -> None:
     assert Retract(150.0, CONFIG, absolute=True).target_pose(start)[2, 3] == 150.0
 
 
-def test_retract_refuses_to_descend() -> None:
-    with pytest.raises(InputError, match="below the current z"):
-        Retract(50.0, CONFIG, absolute=True).target_pose(AT_100)
+def test_retract_never_descends() -> None:
+    below = Retract(50.0, CONFIG, absolute=True)
+    assert np.allclose(below.target_pose(AT_100), AT_100.pose)
+    drive(below, AT_100)
+    assert below.status is PrimitiveStatus.SUCCEEDED
     with pytest.raises(InputError, match="positive"):
         Retract(-1.0, CONFIG)
 
@@ -178,6 +180,19 @@ def test_guarded_descend_fails_below_its_search_depth() -> None:
     assert descend.status is PrimitiveStatus.FAILED
     assert "no contact within 8.0 mm" in descend.reason
     assert state.position[2] == pytest.approx(92.0, abs=0.05)
+
+
+def test_guarded_descend_notices_a_peg_that_drops_straight_in() -> None:
+    descend = GuardedDescend(CONFIG, expected_surface_z_mm=PLATE_Z)
+    state, _ = drive(descend, AT_100, lambda pose, t: PLATE_Z - 10.0)
+    assert descend.status is PrimitiveStatus.SUCCEEDED, descend.reason
+    assert "entered the hole" in descend.reason
+    assert descend.metrics.contact_height_mm == PLATE_Z
+    assert state.position[2] == pytest.approx(
+        PLATE_Z - CONFIG.insertion.insertion_depth_mm, abs=0.01
+    )
+    with pytest.raises(InputError, match="expected_surface_z_mm"):
+        GuardedDescend(CONFIG, expected_surface_z_mm=math.nan)
 
 
 def test_guarded_descend_fails_when_contact_does_not_settle() -> None:

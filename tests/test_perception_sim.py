@@ -84,11 +84,13 @@ def frame_of(
 
 
 def with_realistic_noise(frame: RGBDFrame, seed: int) -> RGBDFrame:
-    """The frame's depth through the realistic profile (noise, edge and slot dropouts)."""
+    """The frame through the realistic profile's sensor model (depth noise, edge and slot
+    dropouts, specks, RGB noise); the lighting jitter needs a render and is left out."""
     profile = NoiseProfile.from_name("realistic")
     depth = profile.corrupt_depth(frame.depth_mm.astype(np.float64), np.random.default_rng(seed))
     noisy = np.rint(depth).astype(np.uint16)
-    return RGBDFrame(frame.rgb, noisy, frame.intrinsics, frame.T_world_camera)
+    rgb = profile.corrupt_rgb(frame.rgb, np.random.default_rng(seed + 1))
+    return RGBDFrame(rgb, noisy, frame.intrinsics, frame.T_world_camera)
 
 
 @pytest.fixture(scope="module")
@@ -175,8 +177,10 @@ def test_clutter_below_threshold_dropped(placements: list[Placement]) -> None:
     middle = (centre[:2] + np.mean(screwdriver.outline_mm, axis=0)) / 2.0
     T = tool_down_pose(middle[0] + 60.0, middle[1], 420.0) @ CONFIG.cell.hand_eye
     intr = CameraIntrinsics(width=480, height=560, fx=FULL.fx, fy=FULL.fy, cx=239.5, cy=279.5)
-    result = render(scene, intr, T, settings=SETTINGS)
-    frame = with_realistic_noise(RGBDFrame(result.rgb, result.depth_mm, intr, T), 5)
+    # The full realistic profile, lighting variation included.
+    noise = NoiseProfile.from_name("realistic")
+    result = render(scene, intr, T, noise=noise, rng=np.random.default_rng(5), settings=SETTINGS)
+    frame = RGBDFrame(result.rgb, result.depth_mm, intr, T)
     segmenter = WithClutter(result.labels)
     assert len(segmenter.clutter) >= 1, "clutter is in view"
     assert len(segmenter.segment(frame)) > len(scene.holes)

@@ -8,6 +8,10 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from melfa_emulator import MelfaEmulator
+
+from bt_insert.cell import Camera, CameraIntrinsics, VirtualClock
+from bt_insert.config import CameraDriverConfig, RobotDriverConfig
 from bt_insert.drivers.melfa import MelfaRobot
 from bt_insert.drivers.realsense import (
     FrameSet,
@@ -15,10 +19,6 @@ from bt_insert.drivers.realsense import (
     RecordedFrameSource,
     depth_to_mm,
 )
-from melfa_emulator import MelfaEmulator
-
-from bt_insert.cell import Camera, CameraIntrinsics, VirtualClock
-from bt_insert.config import CameraDriverConfig, RobotDriverConfig
 from bt_insert.errors import DeviceError, InputError
 from bt_insert.geometry import compose, make_transform, rot_x, transform_from_xyzabc
 
@@ -42,7 +42,9 @@ def recorded_frames(count: int, scale_m: float) -> list[FrameSet]:
 @pytest.fixture
 def robot() -> Iterator[MelfaRobot]:
     with MelfaEmulator(xyzabc=(300.0, 0.0, 500.0, math.pi, 0.0, 0.0)) as emulator:
-        config = RobotDriverConfig(address="127.0.0.1", port=emulator.port, controller="Q")
+        config = RobotDriverConfig(
+            address="127.0.0.1", port=emulator.port, controller="Q", reply_window_periods=20.0
+        )
         with MelfaRobot(config) as robot:
             yield robot
 

@@ -70,14 +70,12 @@ def test_symmetric_shape_prefers_both_aligned_rotations(scorer: GeometricScorer)
     assert [a.yes for a in answers] == [True, False, True, False]
 
 
-def test_peg_view_is_un_mirrored(holes: list) -> None:
-    # The notched rectangle is chiral: without un-mirroring no rotation brings it onto its hole.
-    peg = pair(peg_view("notched"))
-    right = GeometricScorer().score_holes(peg, holes)
-    wrong = GeometricScorer(peg_mirror="none").score_holes(peg, holes)
+def test_peg_view_left_mirrored_is_un_mirrored_when_configured(holes: list) -> None:
+    # The notched rectangle is chiral: a mirror image cannot be turned onto its hole.
+    raw = pair(peg_view("notched", as_seen_from_below=True))
     index = NAMES.index("notched")
-    assert right[index].yes
-    assert not wrong[index].yes
+    assert GeometricScorer(peg_mirror="horizontal").score_holes(raw, holes)[index].yes
+    assert not GeometricScorer().score_holes(raw, holes)[index].yes
 
 
 def test_absolute_scale_separates_same_shape_of_another_size(scorer: GeometricScorer) -> None:

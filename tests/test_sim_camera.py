@@ -26,8 +26,10 @@ def scene() -> Scene:
     return load_scene("nuc-backpanel", seed=4)
 
 
-def wrist_camera(scene: Scene, hole_index: int, noise: str = "none", seed: int = 0) -> SimCamera:
-    """A wrist camera whose robot holds the camera 150 mm above a hole."""
+def wrist_camera(
+    scene: Scene, hole_index: int, noise: str = "none", seed: int = 0
+) -> tuple[SimCamera, SimRobot]:
+    """A wrist camera and its robot, which holds the camera 150 mm above a hole."""
     T_tool_camera = Config().cell.hand_eye
     hole = scene.holes[hole_index]
     # At yaw 0 the tool x axis is world x and the tool z axis points down, so the camera
@@ -36,7 +38,7 @@ def wrist_camera(scene: Scene, hole_index: int, noise: str = "none", seed: int =
     pose = tool_down_pose(x - T_tool_camera[0, 3], y, hole.top_z + 150.0 + T_tool_camera[2, 3], 0.0)
     robot = SimRobot(0.0035, pose)
     clock = VirtualClock(12.5)
-    return SimCamera(scene, robot, T_tool_camera, SMALL, clock, noise=noise, seed=seed)
+    return SimCamera(scene, robot, T_tool_camera, SMALL, clock, noise=noise, seed=seed), robot
 
 
 def project(
@@ -47,11 +49,10 @@ def project(
 
 
 def test_wrist_camera_renders_from_the_robot_pose(scene: Scene) -> None:
-    camera = wrist_camera(scene, 1)
+    camera, robot = wrist_camera(scene, 1)
     assert isinstance(camera, Camera)
     frame = camera.capture().check()
-    robot_pose = camera._robot.read_pose()
-    np.testing.assert_allclose(frame.T_world_camera, robot_pose @ camera.hand_eye)
+    np.testing.assert_allclose(frame.T_world_camera, robot.read_pose() @ camera.hand_eye)
     assert frame.timestamp == 12.5
     assert frame.intrinsics == SMALL
     hole = scene.holes[1]
@@ -69,9 +70,8 @@ def test_wrist_camera_renders_from_the_robot_pose(scene: Scene) -> None:
 
 
 def test_wrist_camera_follows_the_robot(scene: Scene) -> None:
-    camera = wrist_camera(scene, 0)
+    camera, robot = wrist_camera(scene, 0)
     first = camera.capture()
-    robot = camera._robot
     moved = robot.read_pose()
     moved[0, 3] += 5.0
     robot.command(moved)
@@ -82,8 +82,8 @@ def test_wrist_camera_follows_the_robot(scene: Scene) -> None:
 
 
 def test_wrist_camera_noise_is_seeded(scene: Scene) -> None:
-    a = wrist_camera(scene, 3, noise="realistic", seed=7)
-    b = wrist_camera(scene, 3, noise="realistic", seed=7)
+    a, _ = wrist_camera(scene, 3, noise="realistic", seed=7)
+    b, _ = wrist_camera(scene, 3, noise="realistic", seed=7)
     frames_a = [a.capture(), a.capture()]
     frames_b = [b.capture(), b.capture()]
     for fa, fb in zip(frames_a, frames_b, strict=True):

@@ -113,6 +113,10 @@ def test_robot_refuses_bad_setpoints(cell: Cell) -> None:
     bad[0, 3] = np.nan
     with pytest.raises(DeviceError, match="finite"):
         cell.robot.command(bad)
+    skewed = pose.copy()
+    skewed[:3, :3] *= 1.1
+    with pytest.raises(DeviceError, match="rigid"):
+        cell.robot.command(skewed)
     far = pose.copy()
     far[0, 3] += 50.0
     with pytest.raises(DeviceError, match="jumps"):

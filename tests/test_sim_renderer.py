@@ -16,7 +16,13 @@ from bt_insert.cli import main
 from bt_insert.errors import InputError
 from bt_insert.geometry import look_at, make_transform, transform_points
 from bt_insert.sim.export import hole_mask_colour, render_scene_files
-from bt_insert.sim.heightfield import LABEL_HOLE_BASE, LABEL_PLATE, LABEL_TABLE, DetailRegion
+from bt_insert.sim.heightfield import (
+    LABEL_HOLE_BASE,
+    LABEL_PLATE,
+    LABEL_TABLE,
+    DetailRegion,
+    HeightField,
+)
 from bt_insert.sim.noise import NoiseProfile
 from bt_insert.sim.renderer import (
     LABEL_NONE,
@@ -27,6 +33,8 @@ from bt_insert.sim.renderer import (
     render,
 )
 from bt_insert.sim.scene import load_scene
+
+FloatArray = NDArray[np.float64]
 
 PLATE_Z = 60.0
 PIT = (-10.0, -5.0, 10.0, 5.0, 8.0)
@@ -138,24 +146,50 @@ def test_pixel_size_at_half_a_metre() -> None:
     assert abs(int(column.sum()) - 10.0 / (500.0 / 920.0)) <= 1.0
 
 
-def test_depth_matches_brute_force_marching_on_angled_view() -> None:
-    # Reference: march every ray in 2 micrometre steps through the whole slab.
-    field = PitPlate(tongue=TONGUE)
-    K = window(64)
-    T = above(0.0, 0.0, 150.0, tilt_deg=35.0)
-    origin, directions = camera_rays(K, T)
-    rng = np.random.default_rng(1)
-    pick = rng.choice(len(directions), size=60, replace=False)
-    d = directions[pick]
-    fast = cast_rays(field, origin, d, rad_per_px=1 / 920.0)
-    t_top = (PLATE_Z - origin[2]) / d[:, 2]
-    t_bottom = (PLATE_Z - 9.0 - origin[2]) / d[:, 2]
-    steps = np.linspace(0.0, 1.0, 8000)
-    t = t_top[:, None] + steps[None, :] * (t_bottom - t_top)[:, None]
+def brute_force_depth(
+    field: HeightField, origin: FloatArray, d: FloatArray, samples: int
+) -> FloatArray:
+    """Reference ray cast: every ray sampled uniformly through the field's slab."""
+    zmin, zmax = field.z_range
+    t_top = (zmax - origin[2]) / d[:, 2]
+    t_bottom = (zmin - 1e-6 - origin[2]) / d[:, 2]
+    t = t_top[:, None] + np.linspace(0.0, 1.0, samples)[None, :] * (t_bottom - t_top)[:, None]
     points = origin + t[..., None] * d[:, None, :]
-    below = points[..., 2] <= field.height(points[..., :2].reshape(-1, 2)).reshape(t.shape)
-    reference = t[np.arange(len(d)), below.argmax(axis=1)]
-    np.testing.assert_allclose(fast.t, reference, atol=(t_bottom - t_top).max() / 8000 + 1e-3)
+    surface = field.height(points[..., :2].reshape(-1, 2)).reshape(t.shape)
+    first_below = (points[..., 2] <= surface).argmax(axis=1)
+    return t[np.arange(len(d)), first_below]
+
+
+def test_depth_matches_brute_force_marching_in_a_pit() -> None:
+    field = PitPlate(tongue=TONGUE)
+    origin, directions = camera_rays(window(64), above(0.0, 0.0, 150.0, tilt_deg=35.0))
+    d = directions[np.random.default_rng(1).choice(len(directions), size=60, replace=False)]
+    fast = cast_rays(field, origin, d, rad_per_px=1 / 920.0)
+    # 20000 samples over the 60 mm slab: 3 micrometres of depth apart.
+    np.testing.assert_allclose(fast.t, brute_force_depth(field, origin, d, 20000), atol=5e-3)
+
+
+def test_depth_matches_brute_force_marching_on_the_nuc_panel() -> None:
+    # A low oblique view across the plate edge, a hole and the table: coarse walls, tile
+    # skipping and fine marching all take part.
+    scene = load_scene("nuc-backpanel", seed=5)
+    hole = scene.hole("rj45")
+    target = hole.T_world_hole[:3, 3]
+    T = look_at(target + np.array([0.0, -160.0, 90.0]), target)
+    origin, directions = camera_rays(CameraIntrinsics.d435_1280x720().scaled(160, 90), T)
+    rng = np.random.default_rng(2)
+    across = directions[rng.choice(len(directions), size=80, replace=False)]
+    # And rays aimed into the RJ45 opening (its walls, floor and latch slot).
+    opening = hole.to_world(rng.uniform(-8.0, 8.0, size=(60, 2)))
+    into = np.column_stack([opening, np.full(60, hole.top_z)]) - origin
+    into /= (into @ T[:3, 2])[:, None]  # unit optical-axis component: t is depth in mm
+    d = np.vstack([across, into])
+    fast = cast_rays(scene, origin, d, rad_per_px=1 / 115.0)
+    reference = brute_force_depth(scene, origin, d, 40000)
+    # Hole walls sit on the 0.05 mm detail grid: up to 0.025 mm off across the wall.
+    np.testing.assert_allclose(fast.t, reference, atol=0.05)
+    walls = np.abs(fast.normals[:, 2]) < 1e-6
+    assert {LABEL_PLATE, hole.label} <= set(fast.labels[walls].tolist())
 
 
 def test_angled_view_shows_the_far_wall_and_the_tongue() -> None:
@@ -313,6 +347,13 @@ def test_zero_size_intrinsics_are_refused() -> None:
         CameraIntrinsics(0, 480, 600.0, 600.0, 0.0, 240.0)
     with pytest.raises(InputError, match="CameraIntrinsics"):
         render(PitPlate(), (640, 480), make_transform())  # type: ignore[arg-type]
+
+
+def test_bad_ray_cast_settings_are_refused() -> None:
+    with pytest.raises(InputError, match="coarse_step_mm"):
+        RayCastSettings(coarse_step_mm=0.0)
+    with pytest.raises(InputError, match="max_grid_samples"):
+        RayCastSettings(max_grid_samples=0)
 
 
 def test_cached_field_is_reused_and_can_be_cleared() -> None:

@@ -47,7 +47,7 @@ class Retract(MotionBehaviour):
         plate_z = max(float(c.centroid_world[2]) for c in self.board.candidates)
         current_z = float(self.context.cell.robot.read_pose()[2, 3])
         target_z = max(current_z, plate_z + config.insertion.retract_height_mm)
-        return RetractPrimitive(target_z, config)
+        return RetractPrimitive(target_z, config, absolute=True)
 
 
 class Approach(MotionBehaviour):
@@ -122,10 +122,16 @@ class Contact(MotionBehaviour):
         self.board = blackboard.attach(self, read=("attempts",), write=("contact_height_mm", "attempts"))
 
     def make_primitive(self) -> Any:
-        """A GuardedDescend."""
+        """A GuardedDescend that knows the estimated plate height at the hole.
+
+        A well-aimed peg enters the hole without touching the plate; the expected surface
+        lets the descent end (as contact at the plate height) instead of failing.
+        """
         from bt_insert.motion.primitives import GuardedDescend
 
-        return GuardedDescend(self.context.config)
+        record = _current_attempt(self)
+        surface = None if record is None else float(record.target_xyz[2])
+        return GuardedDescend(self.context.config, expected_surface_z_mm=surface)
 
     def progress(self) -> str:
         """Feedback while descending."""

@@ -57,9 +57,10 @@ def hypotheses_from_ranking(
 ) -> list[YawHypothesis]:
     """Turns ranked rotation answers into yaw hypotheses.
 
-    The canonical crop is the hole view rotated by ``-theta`` (its long axis along image x);
-    rotation ``r`` turns it a further ``r`` counter-clockwise. If that image matches the peg
-    held at tool yaw 0, the hole is oriented at ``theta - r`` in the image.
+    The canonical crop is the hole view turned so its long axis lies along image x; the view
+    of rotation ``r`` shows it turned a further ``r`` clockwise (see
+    :func:`bt_insert.perception.yaw.four_rotations`). If that view matches the peg held at
+    tool yaw 0, the hole's peg-aligned axis is at image angle ``phi = theta + r``.
 
     Args:
         theta_deg: Minimum-area-rectangle angle of the hole, in [0, 90).
@@ -74,7 +75,7 @@ def hypotheses_from_ranking(
     hypotheses = []
     for index in order[:count]:
         rotation = ROTATIONS_DEG[index]
-        image_angle = (theta_deg - rotation) % 360.0
+        image_angle = (theta_deg + rotation) % 360.0
         hypotheses.append(
             YawHypothesis(
                 rotation_deg=rotation,
@@ -106,8 +107,8 @@ class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
 
     def prepare(self, token: CancelToken) -> Callable[[], list[YawHypothesis]]:
         """Builds the rotations and the world-yaw mapping of this hole's cross view."""
+        from bt_insert.perception.view_capture import canonical_hole_view
         from bt_insert.perception.yaw import (
-            canonical_hole_view,
             four_rotations,
             image_angle_to_world_yaw,
             min_area_rect_theta,

@@ -146,7 +146,8 @@ class CaptureViews(MotionBehaviour):
         candidate = self.board.candidates[step.candidate]
 
         def job() -> View:
-            return crop_hole_view(camera.capture(), candidate, step.kind, config)
+            frame = camera.capture()
+            return crop_hole_view(frame, candidate.centroid_world, step.kind, config, candidate.size_mm)
 
         return self.context.worker.submit(job)
 
@@ -161,7 +162,7 @@ class CaptureViews(MotionBehaviour):
             else:
                 if self.context.cell.peg_camera is None:
                     raise InputError("views.peg.source: 'camera' but the cell has no peg camera")
-                peg = peg_views_from_camera(self.context.cell.peg_camera)
+                peg = peg_views_from_camera(self.context.cell.peg_camera, self.context.config)
         except InputError as error:
             self.feedback_message = str(error)
             return Status.FAILURE

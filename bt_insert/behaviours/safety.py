@@ -57,7 +57,8 @@ class ForceGuard(ContextBehaviour):
         context = self.context
         safety = context.config.safety
         sensor = context.cell.ft_sensor
-        reason = context.loop.safety_fault
+        event = context.loop.safety_fault
+        reason = None if event is None else f"{event.primitive}: {event.reason}"
         if reason is None:
             reason = safety_violation(
                 sensor.latest(), sensor.is_stale(), safety.max_force_n, safety.max_torque_nm

@@ -4,7 +4,11 @@ Two modes, chosen by the cell:
 
 * **wall time** (real cell): :meth:`ControlLoop.start` launches a thread that wakes on a
   grid of deadlines ``t0 + k * cycle_time`` on ``time.monotonic``, counts the periods in
-  which no setpoint went out in time, and records the wake-up lateness (jitter);
+  which no setpoint went out in time, and records the wake-up lateness (jitter). On a
+  busy machine ordinary scheduling misses deadlines; ``motion.realtime_priority`` runs the
+  thread under ``SCHED_FIFO`` (needs ``CAP_SYS_NICE``). Other Python threads can still
+  hold the GIL for up to ``sys.getswitchinterval()`` (5 ms by default): lower it in the
+  application if they run pure-Python work;
 * **lockstep** (simulated cell, ``cell.lockstep``): no thread; :meth:`ControlLoop.step`
   runs cycles and advances the simulated world by one cycle after each.
 
@@ -21,7 +25,9 @@ require.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -36,6 +42,7 @@ from bt_insert.geometry import FloatArray
 from bt_insert.motion.primitives import MotionMetrics, Primitive, PrimitiveStatus, Stop
 from bt_insert.motion.trajectory import MotionState, TrajectoryError
 
+_LOG = logging.getLogger(__name__)
 _AXES = ("x", "y", "z")
 _TIMING_HISTORY = 200_000
 _CLOSE_TIMEOUT_S = 2.0
@@ -213,6 +220,7 @@ class ControlLoop:
         self._stop_thread = threading.Event()
         self._at_rest = threading.Event()
         self._thread_error: BaseException | None = None
+        self._realtime = False
         self._closed = False
 
     @property
@@ -236,6 +244,12 @@ class ControlLoop:
         """Periods in which no setpoint went out before the period ended (wall time)."""
         with self._lock:
             return self._missed_deadlines
+
+    @property
+    def realtime(self) -> bool:
+        """True when the wall-time thread runs under ``SCHED_FIFO``."""
+        with self._lock:
+            return self._realtime
 
     @property
     def safety_fault(self) -> SafetyEvent | None:
@@ -483,7 +497,23 @@ class ControlLoop:
         self._active = None
         self._brake_requested = True
 
+    def _enter_realtime(self) -> None:
+        priority = self._config.motion.realtime_priority
+        if priority == 0:
+            return
+        try:
+            # pid 0 is the calling thread on Linux: only the control thread is raised.
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (AttributeError, OSError) as error:
+            _LOG.warning(
+                "control loop: SCHED_FIFO %d refused (%s); normal scheduling", priority, error
+            )
+            return
+        with self._lock:
+            self._realtime = True
+
     def _run_wall_time(self) -> None:
+        self._enter_realtime()
         period = self._cycle_time
         deadline = time.monotonic()
         while not self._stop_thread.is_set():

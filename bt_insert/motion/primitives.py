@@ -29,7 +29,7 @@ from bt_insert.motion.admittance import AdmittanceLaw
 from bt_insert.motion.spiral import ArchimedeanSpiral
 from bt_insert.motion.trajectory import CartesianGenerator, MotionState, direction_scales
 
-_X, _Y, _Z = 0, 1, 2
+_Z = 2
 _ALL_AXES = (0, 1, 2, 3, 4, 5)
 _EQUAL_SHARES = np.full(3, 1.0 / math.sqrt(3.0))
 _SPIRAL_LOOKAHEAD_CYCLES = 5
@@ -300,9 +300,12 @@ class MoveTo(Primitive):
 class Retract(MoveTo):
     """Straight up to a safe height, keeping x, y and the orientation.
 
+    A retract never descends: a tool already above an absolute height stays where it is
+    (and the primitive succeeds at once).
+
     Args:
         height_mm: Rise above the current commanded z, or, with ``absolute``, the world z
-            to reach.
+            to reach at least.
         config: Full configuration.
         absolute: Whether ``height_mm`` is a world z.
         name: Name shown in handles.
@@ -329,19 +332,11 @@ class Retract(MoveTo):
             start: Commanded state at the start.
 
         Returns:
-            ``T_world_tool`` above the start.
-
-        Raises:
-            InputError: If an absolute height is below the start (a retract never descends).
+            ``T_world_tool`` at or above the start.
         """
         goal = np.array(start.pose, dtype=float)
         z_start = float(goal[2, 3])
-        z_goal = self._height_mm if self._absolute else z_start + self._height_mm
-        if z_goal < z_start:
-            raise InputError(
-                f"{self.name}: target z {z_goal:.2f} mm is below the current z {z_start:.2f} mm"
-            )
-        goal[2, 3] = z_goal
+        goal[2, 3] = max(self._height_mm, z_start) if self._absolute else z_start + self._height_mm
         return goal
 
 
@@ -382,13 +377,33 @@ class GuardedDescend(Primitive):
     height); fails when the tool passes ``contact_search_depth_mm`` below its start with no
     contact, or when contact does not settle within ``contact_settle_timeout_s``.
 
+    A peg aimed well enough falls into the hole without touching the plate. Given the
+    expected surface height, the descent then succeeds as soon as the tool is
+    ``insertion.insertion_depth_mm`` below it with no contact, recording the expected
+    surface as the contact height (a following :class:`SpiralSearch` ends at once).
+
     Args:
         config: Full configuration.
         name: Name shown in handles.
+        expected_surface_z_mm: World z of the surface around the hole (the hole
+            candidate's height), if known.
+
+    Raises:
+        InputError: If ``expected_surface_z_mm`` is not finite.
     """
 
-    def __init__(self, config: Config, name: str = "GuardedDescend") -> None:
+    def __init__(
+        self,
+        config: Config,
+        name: str = "GuardedDescend",
+        expected_surface_z_mm: float | None = None,
+    ) -> None:
         super().__init__(config, name)
+        if expected_surface_z_mm is not None and not math.isfinite(expected_surface_z_mm):
+            raise InputError(
+                f"{name}: expected_surface_z_mm must be finite, got {expected_surface_z_mm}"
+            )
+        self._expected_surface = expected_surface_z_mm
         insertion = config.insertion
         self._approach_law = AdmittanceLaw(
             insertion.contact_force_n,
@@ -428,6 +443,17 @@ class GuardedDescend(Primitive):
         z = float(measured_pose[2, 3])
         if self._contact_time is None and force >= insertion.contact_force_n:
             self._contact_time = now
+        if (
+            self._contact_time is None
+            and self._expected_surface is not None
+            and z < self._expected_surface - insertion.insertion_depth_mm
+        ):
+            self.metrics.contact_height_mm = self._expected_surface
+            self._succeed(
+                f"peg entered the hole during the descent: z {z:.2f} mm is "
+                f"{self._expected_surface - z:.2f} mm below the expected surface without contact"
+            )
+            return
         if self._contact_time is None and z < self._z_start - insertion.contact_search_depth_mm:
             self._fail(
                 f"no contact within {insertion.contact_search_depth_mm:.1f} mm below the start "

@@ -3,8 +3,8 @@
 The six axes are world x, y, z in mm and a rotation vector in rad, expressed in the world
 frame, of the orientation relative to a reference orientation ``R0`` taken when the
 generator is reset (``R = Exp(r) @ R0``). A primitive resets the generator at its start, so
-the rotation vector starts at zero, where it is an exact parameterisation of the angular
-velocity; a straight line in these coordinates is a geodesic rotation.
+the rotation vector starts at zero, where its rate is exactly the angular velocity, and a
+straight move from zero turns about one fixed axis (the shortest rotation).
 
 Limits come from :class:`~bt_insert.config.MotionConfig` and apply to the norm of the
 linear (or angular) vector: ruckig bounds each axis separately, so the per-axis bounds are

@@ -24,8 +24,13 @@ from bt_insert.perception.backprojection import (
     mask_bbox,
     pixel_rays,
 )
-from bt_insert.perception.masks import fill_holes_in_box, ring_around
-from bt_insert.perception.planes import Plane, fit_plane
+from bt_insert.perception.masks import (
+    convex_hull_mask,
+    fill_holes_in_box,
+    refine_by_intensity,
+    ring_around,
+)
+from bt_insert.perception.planes import fit_plane
 from bt_insert.perception.segmentation import Segmenter
 from bt_insert.perception.yaw import (
     image_angle_to_world_yaw,
@@ -41,6 +46,8 @@ FloatArray = NDArray[np.float64]
 _RING_GAP_PX = 1
 """Pixels right at the opening's edge mix plate and hole depth; the ring starts past them."""
 _MIN_RING_POINTS = 12
+_MIN_CONTRAST = 40.0
+"""Least rim-to-opening intensity difference (0-255) for the image to redraw the outline."""
 
 
 @dataclass(frozen=True)
@@ -143,9 +150,24 @@ def localise_mask(
         raise InputError(f"mask {index}: no valid depth in the mask or around it")
     mm_per_px = float(np.median(around[around > 0])) / intr.fx
     ring_px = max(2, math.ceil(config.ring_width_mm / mm_per_px))
-    box = tight.grown(ring_px + _RING_GAP_PX + 1, w, h)
+    # Room for the ring around an outline the image may move out by a few pixels.
+    box = tight.grown(ring_px + _RING_GAP_PX + 4, w, h)
     region = mask[box.slices]
     ring = ring_around(region, _RING_GAP_PX, ring_px)
+    outline = region
+    refined = refine_by_intensity(
+        frame.rgb[box.slices].astype(np.float32).mean(axis=2), region, ring, _MIN_CONTRAST
+    )
+    if refined is not None:
+        # Connector openings are convex; the hull restores parts of the opening that
+        # neither depth nor image separate from the plate, such as a near-flush tongue
+        # seen at an angle.
+        outline = refined
+        region = convex_hull_mask(refined)
+        mask = np.zeros_like(mask)
+        mask[box.slices] = region
+        tight = mask_bbox(mask)
+        ring = ring_around(region, _RING_GAP_PX, ring_px)
     inside = backproject_region(depth, region, box, intr, T)
     around_points = backproject_region(depth, ring, box, intr, T)
     heights = np.concatenate([inside.world[:, 2], around_points.world[:, 2]])
@@ -168,10 +190,11 @@ def localise_mask(
     q = pixel_rays(uv[:, 0], uv[:, 1], intr)
     z_camera = (on_plane - T[:3, 3]) @ T[:3, 2]
     area = float(np.sum(z_camera**2 / (intr.fx * intr.fy * np.abs(q @ n_camera))))
-    theta = min_area_rect_theta(mask[tight.slices])
+    # The angle comes from the measured outline: the hull's straight chords would bias it.
+    theta = min_area_rect_theta(outline)
     center_px = (float(uv[:, 0].mean()), float(uv[:, 1].mean()))
     yaw = image_angle_to_world_yaw(theta, T, center_px, intr, float(centroid[2]))
-    along_px, across_px = rect_extent_px(mask[tight.slices], theta)
+    along_px, across_px = rect_extent_px(outline, theta)
     scale = float(np.median(z_camera)) / math.sqrt(intr.fx * intr.fy)
     return HoleCandidate(
         index=index,
@@ -188,11 +211,6 @@ def localise_mask(
         extent_mm=(along_px * scale, across_px * scale),
         mean_height_mm=float(np.mean(heights)),
     )
-
-
-def plane_of(candidate: HoleCandidate) -> Plane:
-    """The plate plane of a candidate (normal up, through its centroid)."""
-    return Plane(candidate.normal_world, -float(candidate.normal_world @ candidate.centroid_world))
 
 
 def detect_holes(

@@ -84,3 +84,53 @@ def ring_around(mask: Mask, gap_px: int, width_px: int) -> Mask:
         (H, W) bool ring.
     """
     return dilate_mask(mask, gap_px + width_px) & ~dilate_mask(mask, gap_px)
+
+
+def refine_by_intensity(
+    gray: NDArray[np.float32],
+    mask: Mask,
+    ring: Mask,
+    min_contrast: float,
+    reach_px: int = 2,
+) -> Mask | None:
+    """Redraws an opening's outline from the image where the opening is darker than its rim.
+
+    Depth outlines are ragged where stereo drops pixels along edges; the colour image has
+    no such dropouts and a hole is dark against its plate. The threshold is halfway
+    between the rim's median and the dark core of the opening; the result is the dark
+    pixels within ``reach_px`` of the depth mask, connected to it, holes filled.
+
+    Args:
+        gray: (H, W) intensity crop.
+        mask: (H, W) depth mask of the opening on the same crop.
+        ring: (H, W) rim pixels around it (the plate).
+        min_contrast: Least rim-to-core intensity difference to trust the image.
+        reach_px: How far the outline may move out of the depth mask.
+
+    Returns:
+        The refined mask, or None when the contrast is too low or nothing dark is found.
+    """
+    if not ring.any() or not mask.any():
+        return None
+    rim = float(np.median(gray[ring]))
+    core = float(np.percentile(gray[mask], 25))
+    if rim - core < min_contrast:
+        return None
+    dark = (gray < (rim + core) / 2.0) & dilate_mask(mask, reach_px)
+    count, labels = cv2.connectedComponents(dark.astype(np.uint8), connectivity=8)
+    touched = np.unique(labels[dark & mask])
+    touched = touched[touched > 0]
+    if len(touched) == 0:
+        return None
+    return fill_holes(np.isin(labels, touched))
+
+
+def convex_hull_mask(mask: Mask) -> Mask:
+    """The pixels inside the convex hull of a mask (the mask included)."""
+    if not mask.any():
+        return mask.copy()
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    hull = cv2.convexHull(np.concatenate(contours))
+    out = np.zeros(mask.shape, np.uint8)
+    cv2.fillPoly(out, [hull], 1)
+    return out.astype(bool) | mask

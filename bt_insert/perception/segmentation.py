@@ -38,7 +38,6 @@ Mask = NDArray[np.bool_]
 
 _SPECK_PX = 5
 """Connected groups of fewer pixels are sensor specks, not openings."""
-_MIN_DEEP_FRACTION = 0.5
 
 
 @runtime_checkable
@@ -71,8 +70,6 @@ class ClassicalSegmenter:
         merge_gap_mm: Parts of one opening closer than this are merged (an internal
             feature nearly flush with the plate, such as the USB-A tongue, splits the
             opening's depth into strips).
-        min_floor_mm: Over half of a hole's pixels are at least this far below the
-            surface or have no depth; shallower regions are depth noise.
     """
 
     def __init__(
@@ -83,7 +80,6 @@ class ClassicalSegmenter:
         min_plane_fraction: float = 0.01,
         min_ring_support: float = 0.6,
         merge_gap_mm: float = 1.0,
-        min_floor_mm: float = 3.0,
     ) -> None:
         self._config = config
         self._max_planes = max_planes
@@ -91,7 +87,6 @@ class ClassicalSegmenter:
         self._min_plane_fraction = min_plane_fraction
         self._min_ring_support = min_ring_support
         self._merge_gap_mm = merge_gap_mm
-        self._min_floor_mm = min_floor_mm
 
     def fit_planes(self, frame: RGBDFrame) -> list[Plane]:
         """Dominant planes of the depth image in the camera frame, normals towards the camera.
@@ -151,12 +146,11 @@ class ClassicalSegmenter:
             below = remove_specks(valid & (height < -self._config.below_plane_mm), _SPECK_PX)
             candidates = footprint & (below | ~valid) & ~claimed
             candidates = close_mask(candidates, merge_px) & footprint
-            deep = ~valid | (height < -self._min_floor_mm)
             # Footprint of one pixel on the plane: Z^2 / (fx fy |n.q|) with Z the plane depth.
             with np.errstate(divide="ignore", invalid="ignore"):
                 plane_depth = -plane.offset / n_dot_q
                 pixel_area = plane_depth**2 / (intr.fx * intr.fy * np.abs(n_dot_q))
-            for mask in self._components(candidates, deep, surface, pixel_area):
+            for mask in self._components(candidates, surface, pixel_area):
                 claimed |= mask
                 masks.append(mask)
         return masks
@@ -164,7 +158,6 @@ class ClassicalSegmenter:
     def _components(
         self,
         candidates: Mask,
-        deep: Mask,
         surface: Mask,
         pixel_area: NDArray[np.float32],
     ) -> list[Mask]:
@@ -179,10 +172,6 @@ class ClassicalSegmenter:
                 continue
             y0, y1, x0, x1 = y, y + bh, x, x + bw
             region = labels[y0:y1, x0:x1] == label
-            # Depth noise makes shallow specks below the plate; a hole has a floor well
-            # below it (or none the camera sees) over most of its opening.
-            if np.mean(deep[y0:y1, x0:x1][region]) < _MIN_DEEP_FRACTION:
-                continue
             area = float(np.sum(pixel_area[y0:y1, x0:x1][region]))
             if not self._config.min_hole_area_mm2 <= area <= self._config.max_hole_area_mm2:
                 continue

@@ -234,6 +234,8 @@ def crop_hole_view(
         mm_per_px=crop.distance_mm / (fx * crop.scale) if kind == "cross" else None,
         depth_mm=crop.frame.depth_mm.astype(np.float32),
         mask=_opening_mask(crop.frame, config.detection),
+        intrinsics=crop.frame.intrinsics,
+        T_world_camera=frame.T_world_camera,
     )
 
 

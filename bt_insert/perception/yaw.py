@@ -63,7 +63,8 @@ def mask_contour_points(mask: NDArray[np.bool_]) -> NDArray[np.int32]:
 def min_area_rect_theta(mask: NDArray[np.bool_]) -> float:
     """Angle of the mask's minimum-area rectangle, in [0, 90) degrees, CCW on screen.
 
-    The rectangle is refined by the mask's principal axis when both agree (see the body).
+    The rectangle's angle is combined with the principal axis and an edge fit when the
+    mask is elongated (see the body).
 
     OpenCV has reported the rectangle angle in [-90, 0) (before 4.5.1 and from 4.13),
     and in (0, 90] (4.5.1 to 4.12), always measured from +x towards +y in pixel
@@ -83,15 +84,50 @@ def min_area_rect_theta(mask: NDArray[np.bool_]) -> float:
     _, _, angle = cv2.minAreaRect(points)
     theta = (-float(angle)) % 90.0
     theta = 0.0 if theta >= 90.0 - 1e-9 else theta
-    # The rectangle of a pixel staircase snaps to the grid (a 26 x 9 px bar at 3 degrees
-    # can come out at 0). For an elongated opening with a mirror axis (every connector
-    # here) the principal axis is a sub-pixel estimate of the same side set; it is used
-    # when it agrees with the rectangle, which keeps the rectangle's choice for square or
-    # irregular shapes.
-    refined = principal_axis_theta(mask)
-    if refined is not None and abs(_difference_mod_90(refined, theta)) <= _REFINE_AGREEMENT_DEG:
-        return refined
-    return theta
+    # Each estimate has its own pixel bias: the rectangle of a staircase snaps to the grid
+    # (a 26 x 9 px bar at 3 degrees can come out at 0) and is thrown off by rounded ends,
+    # the principal axis leans with a partly filled edge row, the edge fit with a notch.
+    # For an elongated opening (every connector here) the median of the three is kept;
+    # square or irregular shapes, where the other two are undefined, keep the rectangle.
+    axis = principal_axis_theta(mask)
+    if axis is not None and abs(_difference_mod_90(axis, theta)) <= _REFINE_AGREEMENT_DEG:
+        points = mask_contour_points(mask).astype(np.float64)
+        estimates = [axis, edge_fit_theta(points, axis)]
+        offsets = [0.0, *(_difference_mod_90(e, theta) for e in estimates)]
+        theta = (theta + float(np.median(offsets))) % 90.0
+    return 0.0 if theta >= 90.0 - 1e-9 else theta
+
+
+def edge_fit_theta(points: NDArray[np.float64], theta_deg: float) -> float:
+    """Sub-pixel angle of the long sides of a rectangle-like outline near ``theta_deg``.
+
+    The boundary points of the two sides parallel to the longer axis (within a pixel of
+    the extremes across it, away from the corners) are fitted with one common slope.
+
+    Args:
+        points: (N, 2) boundary pixel coordinates.
+        theta_deg: Approximate angle of one side set, degrees CCW on screen.
+
+    Returns:
+        The refined angle in [0, 90), or ``theta_deg % 90`` when the sides are too short.
+    """
+    best: tuple[float, float] | None = None
+    for axis_deg in (theta_deg, theta_deg + 90.0):
+        along = points @ direction_px(axis_deg)
+        across = points @ direction_px(axis_deg + 90.0)
+        middle = (along > along.min() + 1.5) & (along < along.max() - 1.5)
+        numerator = denominator = 0.0
+        for side in (middle & (across <= across.min() + 1.0), middle & (across >= across.max() - 1.0)):
+            if np.count_nonzero(side) < 3:
+                continue
+            a, b = along[side] - along[side].mean(), across[side] - across[side].mean()
+            numerator += float(a @ b)
+            denominator += float(a @ a)
+        length = float(np.ptp(along))
+        if denominator > 0 and (best is None or length > best[1]):
+            # ``across`` grows towards axis + 90, so a positive slope turns the side CCW.
+            best = (axis_deg + math.degrees(math.atan(numerator / denominator)), length)
+    return (theta_deg if best is None else best[0]) % 90.0
 
 
 def _difference_mod_90(a: float, b: float) -> float:

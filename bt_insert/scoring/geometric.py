@@ -73,7 +73,8 @@ class Fit:
 
     Attributes:
         score: Fit score in [0, 1]: the outline IoU, averaged with the fill IoU when both
-            sides have internal structure, times ``exp(-collision_weight * collision)``.
+            sides have internal structure, times ``exp(-collision_weight * collision)``
+            (and times the misalignment weight when the fit was asked for one).
         outline_iou: Soft IoU of the outlines.
         fill_iou: Soft IoU of the fill maps (equals ``outline_iou`` without structure).
         collision: Fraction of the peg's material that lies on hole material farther than
@@ -343,7 +344,11 @@ class GeometricScorer:
             camera looks up at the tip).
         rotation_step_deg: Angle step of the coarse search over all rotations.
         max_rotation_error_deg: Largest misalignment searched when ranking the rotations of
-            a canonical crop (beyond it another rotation hypothesis is the better one).
+            a canonical crop. The canonical axis of a shape that is not a rectangle can be
+            anywhere within 45 degrees of its true axis, so the default lets the four
+            rotations share the full turn.
+        misalignment_sigma_deg: Width of the Gaussian weight on the residual angle of a
+            rotation hypothesis.
         max_offset_mm: Largest centroid shift searched.
         collision_tolerance_mm: Peg material this close to the hole's free space does not
             collide (pixelisation, clearance).
@@ -364,17 +369,19 @@ class GeometricScorer:
         grid_mm: float = 0.2,
         yes_threshold: float = 0.75,
         temperature: float = 0.05,
-        peg_mirror: Mirror = "horizontal",
+        peg_mirror: Mirror = "none",
         rotation_step_deg: float = 5.0,
-        max_rotation_error_deg: float = 15.0,
+        max_rotation_error_deg: float = 45.0,
+        misalignment_sigma_deg: float = 25.0,
         max_offset_mm: float = 0.4,
         collision_tolerance_mm: float = 0.3,
         collision_weight: float = 10.0,
         params: SilhouetteParams | None = None,
     ) -> None:
-        if grid_mm <= 0 or temperature <= 0 or rotation_step_deg <= 0:
+        if min(grid_mm, temperature, rotation_step_deg, misalignment_sigma_deg) <= 0:
             raise InputError(
-                "GeometricScorer: grid_mm, temperature and rotation_step_deg must be positive"
+                "GeometricScorer: grid_mm, temperature, rotation_step_deg and "
+                "misalignment_sigma_deg must be positive"
             )
         if not 0.0 < yes_threshold < 1.0:
             raise InputError(
@@ -391,6 +398,7 @@ class GeometricScorer:
         self.peg_mirror: Mirror = peg_mirror
         self.rotation_step_deg = rotation_step_deg
         self.max_rotation_error_deg = max_rotation_error_deg
+        self.misalignment_sigma_deg = misalignment_sigma_deg
         self.max_offset_mm = max_offset_mm
         self.collision_tolerance_mm = collision_tolerance_mm
         self.collision_weight = collision_weight
@@ -410,10 +418,15 @@ class GeometricScorer:
             InputError: If no peg cross-section can be found in the peg's cross view.
         """
         full_turn = np.arange(0.0, 360.0, self.rotation_step_deg)
-        return [self._answer(self.fit(peg.cross, hole.cross, full_turn)) for hole in holes]
+        return [self._answer(self.fit(peg.cross, hole.cross, full_turn).score) for hole in holes]
 
     def score_rotations(self, peg: ViewPair, rotations: Sequence[ViewPair]) -> list[Answer]:
-        """Fits the peg into each rotated canonical hole crop, allowing only small misalignment.
+        """Fits the peg into each rotated canonical hole crop near that rotation.
+
+        The executive inserts at the hypothesis' yaw without correcting it, so a fit that
+        needs the peg turned further is worth less: the fit score is weighted by a
+        Gaussian of the residual angle (``misalignment_sigma_deg``). For a five-pointed
+        star every rotation fits after some turn, and the one needing the least wins.
 
         Args:
             peg: Views of the peg; only the cross view is used.
@@ -428,8 +441,10 @@ class GeometricScorer:
         limit = self.max_rotation_error_deg
         step = min(self.rotation_step_deg, max(limit, 1e-9))
         near_zero = np.arange(-limit, limit + 1e-9, step) if limit > 0 else np.zeros(1)
+        sigma = self.misalignment_sigma_deg
         return [
-            self._answer(self.fit(peg.cross, rotation.cross, near_zero)) for rotation in rotations
+            self._answer(self.fit(peg.cross, rotation.cross, near_zero, sigma).score)
+            for rotation in rotations
         ]
 
     def silhouettes(self, peg: View, hole: View) -> tuple[Silhouette, Silhouette]:
@@ -468,7 +483,13 @@ class GeometricScorer:
             _resample(hole_outline, hole_fill, hole_structured, hole_cells),
         )
 
-    def fit(self, peg: View, hole: View, angles_deg: NDArray[np.float64]) -> Fit:
+    def fit(
+        self,
+        peg: View,
+        hole: View,
+        angles_deg: NDArray[np.float64],
+        misalignment_sigma_deg: float | None = None,
+    ) -> Fit:
         """Finds the best placement of the peg over the hole.
 
         A coarse pass tries every angle at zero offset, the three best angles are refined
@@ -478,6 +499,9 @@ class GeometricScorer:
             peg: Cross view of the peg tip (from below).
             hole: Cross view of the hole (from above).
             angles_deg: Coarse rotation angles of the un-mirrored peg to try.
+            misalignment_sigma_deg: When given, the score is weighted by a Gaussian of the
+                rotation angle, so that among equal fits the least turned one wins (a round
+                peg fits at every angle).
 
         Returns:
             The best fit; score 0 when the hole view shows no opening.
@@ -504,6 +528,8 @@ class GeometricScorer:
                 float(material.sum()), 1e-9
             )
             score = 0.5 * (outline_iou + fill_iou) * math.exp(-self.collision_weight * collision)
+            if misalignment_sigma_deg is not None:
+                score *= math.exp(-0.5 * (angle / misalignment_sigma_deg) ** 2)
             offset = (dx * self.grid_mm, dy * self.grid_mm)
             return Fit(score, outline_iou, fill_iou, collision, float(angle), offset)
 
@@ -535,8 +561,8 @@ class GeometricScorer:
         """
         return 1.0 / (1.0 + math.exp(-(score - self.yes_threshold) / self.temperature))
 
-    def _answer(self, fit: Fit) -> Answer:
-        p_yes = self.probability_of_yes(fit.score)
+    def _answer(self, score: float) -> Answer:
+        p_yes = self.probability_of_yes(score)
         return (
             Answer(yes=True, probability=p_yes)
             if p_yes >= 0.5

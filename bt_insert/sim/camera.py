@@ -35,7 +35,7 @@ from bt_insert.sim.peg import PegSpec, peg_heightfield
 from bt_insert.sim.renderer import Palette, RenderResult, render
 
 PEG_PALETTE = Palette(table=(0.06, 0.06, 0.07))
-"""Peg materials: a metal shell against a dark background, like a backlit-free peg shot."""
+"""Peg materials: a metal shell in front of a dark background."""
 
 PEG_VIEW_DISTANCE_MM = 150.0
 """Distance from the peg camera to the tip, equal to the hole close-up distance."""

@@ -72,6 +72,25 @@ class SimGroundTruth:
         """Contact state after the last cycle; None before the first."""
         return self.contact.state
 
+    def summary(self) -> dict[str, object]:
+        """JSON-friendly truth for episode summaries.
+
+        Returns:
+            Scene name, hole names and world poses, the mating hole and where the peg is.
+        """
+        inserted = self.inserted_hole
+        return {
+            "scene": self.scene.name,
+            "hole_names": [hole.name for hole in self.scene.holes],
+            "holes": [
+                {"name": hole.name, "xy_mm": [float(v) for v in hole.xy], "yaw_rad": float(hole.yaw)}
+                for hole in self.scene.holes
+            ],
+            "peg_hole": self.peg_hole.name,
+            "inserted_hole": None if inserted is None else inserted.name,
+            "depth_mm": float(self.depth_mm),
+        }
+
     @property
     def inserted_hole(self) -> PlacedHole | None:
         """The hole the peg is inserted in, or None."""

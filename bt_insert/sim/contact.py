@@ -171,6 +171,24 @@ class _HoleSampler:
             return None
         return fx, fy
 
+    def grid_clipped(
+        self, x: FloatArray, y: FloatArray
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        """Like :meth:`grid`, with off-raster points clipped onto it and flagged.
+
+        Args:
+            x: Hole-frame x of every sample.
+            y: Hole-frame y of every sample.
+
+        Returns:
+            ``(fx, fy, off)``: clipped raster coordinates and the off-raster mask.
+        """
+        r = self.raster
+        fx = x * self._scale - self._x0
+        fy = y * self._scale - self._y0
+        off = (fx < 0.0) | (fy < 0.0) | (fx >= r.nx - 1) | (fy >= r.ny - 1)
+        return np.clip(fx, 0.0, r.nx - 1.5), np.clip(fy, 0.0, r.ny - 1.5), off
+
     def signed_distance(
         self, fx: FloatArray, fy: FloatArray
     ) -> tuple[FloatArray, NDArray[np.intp]]:
@@ -423,13 +441,31 @@ class ContactModel:
         g = sampler.grid(x, y)
         return -math.inf if g is None else float(sampler.signed_distance(*g)[0].min())
 
+    def _probe(
+        self, index: int, pose: tuple[float, float, float]
+    ) -> tuple[tuple[float, float, float], float, float]:
+        """Hole-frame pose, worst signed distance and rest height at a world pose.
+
+        One pass over the samples gives both: the rest height is needed in the same cycle
+        whenever the peg stays at ``pose``.
+        """
+        sampler = self._sampler(index)
+        pose_h = self._to_hole(index, pose)
+        x, y, _, _ = self._samples_in_hole(pose_h)
+        g = sampler.grid(x, y)
+        if g is None:
+            return pose_h, -math.inf, self._rest_height(pose, index)
+        lowest = float((sampler.depth_at(*g) + self._profile).min())
+        worst = float(sampler.signed_distance(*g)[0].min())
+        return pose_h, worst, self.scene.plate.top_z - lowest
+
     def _capture(
         self, index: int, target: tuple[float, float, float]
     ) -> tuple[float, float, float] | None:
         sampler = self._sampler(index)
         spec = self.scene.holes[index].spec
-        pose_h = self._to_hole(index, target)
-        worst = self._worst(sampler, pose_h)
+        pose_h, worst, rest_z = self._probe(index, target)
+        self._rest_cache = (target, rest_z)
         if worst >= FIT_MARGIN_PX * sampler.raster.resolution:
             return target
         if worst < -spec.chamfer_mm:
@@ -448,9 +484,9 @@ class ContactModel:
             return self._pose
         sampler = self._sampler(index)
         spec = self.scene.holes[index].spec
-        pose_h = self._to_hole(index, target)
-        worst = self._worst(sampler, pose_h)
+        pose_h, worst, rest_z = self._probe(index, target)
         if worst >= FIT_MARGIN_PX * sampler.raster.resolution:
+            self._rest_cache = (target, rest_z)
             return target
         # Jammed: the wrist deflects further and the peg stays where it last fitted.
         if worst < -(spec.clearance_mm + spec.chamfer_mm):
@@ -502,7 +538,14 @@ class ContactModel:
         sampler = self._sampler(near)
         x, y, _, _ = self._samples_in_hole(self._to_hole(near, pose))
         g = sampler.grid(x, y)
-        if g is None:
-            # Part of the peg reaches past the raster: ask the scene for every sample.
-            return float(np.max(self.scene.height(self.footprint(pose)) - self._profile))
-        return float(plate.top_z - (sampler.depth_at(*g) + self._profile).min())
+        if g is not None:
+            return float(plate.top_z - (sampler.depth_at(*g) + self._profile).min())
+        # Part of the peg reaches past the raster. That part stands on bare plate unless the
+        # peg also reaches another hole or the plate edge; then the scene answers for all.
+        d = np.hypot(self._hole_centres[:, 0] - pose[0], self._hole_centres[:, 1] - pose[1])
+        alone = np.count_nonzero(d < self._hole_reach + self._peg_reach) <= 1
+        if alone and plate.contains(np.array([[pose[0], pose[1]]]), margin=self._peg_reach)[0]:
+            fx, fy, off = sampler.grid_clipped(x, y)
+            depth = np.where(off, 0.0, sampler.depth_at(fx, fy))
+            return float(plate.top_z - (depth + self._profile).min())
+        return float(np.max(self.scene.height(self.footprint(pose)) - self._profile))

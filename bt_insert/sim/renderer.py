@@ -13,12 +13,17 @@ Ray casting, per ray, vectorised over all rays of an image:
    solid block up to its ``zmax``, so the coarse field is made of large flat pieces. A ray
    steps to where it would meet the plane of the surface under it ("plane jump"), but
    never more than ``coarse_step_mm`` horizontally, so no coarse object wider than that is
-   skipped. A flat surface is found exactly in two samples.
+   skipped. A flat surface is found exactly in two samples. Where the ray is above
+   everything within two tiles around (:class:`CoarseTiles`), it drops to that height in
+   one step without asking the field: most of an overview is open table.
 3. When a step ends below the surface, bisection between the last two samples finds the
    crossing; equal heights on both sides mean a top face, a step up means a wall.
 4. If the crossing is a detail block, a *fine march* continues inside that region on a
    cached grid sampling of the field (``grid_resolution_mm``), with horizontal steps of
    about half a pixel footprint, until it hits or leaves the region.
+
+Everything learnt about a field (detail grids, coarse tiles) is cached per field object
+(:func:`field_cache`), so only the first rendering of a scene pays for sampling it.
 
 Depth is the hit's z along the optical axis: rays are built with a camera-frame z
 component of 1, so the ray parameter is the depth itself.
@@ -35,6 +40,7 @@ the label of its upper side (the plate's outer wall belongs to the plate).
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -95,8 +101,18 @@ class RayCastSettings:
     coarse_step_mm: float = 20.0
     fine_step_px: float = 0.5
     grid_resolution_mm: float = 0.05
-    max_grid_samples: int = 250_000
+    max_grid_samples: int = 120_000
     max_range_mm: float = 10_000.0
+
+    def __post_init__(self) -> None:
+        for name in ("coarse_step_mm", "fine_step_px", "grid_resolution_mm", "max_range_mm"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise InputError(f"RayCastSettings.{name} must be positive, got {value}")
+        if self.max_grid_samples < 1:
+            raise InputError(
+                f"RayCastSettings.max_grid_samples must be >= 1, got {self.max_grid_samples}"
+            )
 
 
 @dataclass(frozen=True)
@@ -178,8 +194,10 @@ class Palette:
         Returns:
             (N, 3) float32 albedo.
         """
-        out = np.empty((labels.size, 3), dtype=np.float32)
-        out[:] = self.hole
+        # One row per label from LABEL_NONE up to the first hole label; every hole shares
+        # the last row, and unnamed labels below the holes look like clutter.
+        table = np.empty((LABEL_HOLE_BASE + 2, 3), dtype=np.float32)
+        table[:] = self.clutter
         for label, colour in (
             (LABEL_NONE, self.nothing),
             (LABEL_TABLE, self.table),
@@ -187,10 +205,10 @@ class Palette:
             (LABEL_CLUTTER, self.clutter),
             (LABEL_PEG, self.peg),
         ):
-            out[labels == label] = colour
-        other = (labels >= 0) & (labels < LABEL_HOLE_BASE) & (labels > LABEL_PEG)
-        out[other] = self.clutter
-        return out
+            table[label - LABEL_NONE] = colour
+        table[-1] = self.hole
+        rows = np.clip(labels - LABEL_NONE, 0, len(table) - 1)
+        return table[rows]
 
 
 @dataclass(frozen=True)
@@ -232,6 +250,29 @@ class RayHits:
         return np.isfinite(self.t)
 
 
+def height_and_label(
+    field: HeightField, points: FloatArray
+) -> tuple[FloatArray, NDArray[np.int32]]:
+    """Height and label at the same points, in one pass when the field offers one.
+
+    Scenes compute both together (``height_and_label``); the protocol only promises the
+    two separate queries.
+
+    Args:
+        field: The height field.
+        points: (N, 2) world points.
+
+    Returns:
+        (N,) heights and (N,) labels.
+    """
+    both = getattr(field, "height_and_label", None)
+    if callable(both):
+        h, label = both(points)
+    else:
+        h, label = field.height(points), field.label(points)
+    return np.asarray(h, dtype=float), np.asarray(label, dtype=np.int32)
+
+
 class DetailGrids:
     """Every detail region of a field sampled once on a fine grid, packed in flat arrays.
 
@@ -271,14 +312,14 @@ class DetailGrids:
             ys = region.ymin + (np.arange(ny) + 0.5) * res
             gx, gy = np.meshgrid(xs, ys)
             points = np.column_stack([gx.ravel(), gy.ravel()])
-            sampled = np.asarray(field.height(points), dtype=float)
+            sampled, sampled_labels = height_and_label(field, points)
             # The box's z range must bound every sample: the coarse march treats the box as
             # a solid block up to zmax, and a ray reaching zmin must have hit. Widening a
             # declared range that is too tight keeps both true.
             self.zmin[i] = min(region.zmin, float(sampled.min()))
             self.zmax[i] = max(region.zmax, float(sampled.max()))
             heights.append(sampled)
-            labels.append(np.asarray(field.label(points), dtype=np.int32))
+            labels.append(sampled_labels)
             self.res[i], self.nx[i], self.ny[i], self.offset[i] = res, nx, ny, total
             total += nx * ny
         self.height = np.concatenate(heights) if heights else np.zeros(0)
@@ -407,7 +448,7 @@ class CoarseTiles:
         field: HeightField,
         grids: DetailGrids,
         tile_mm: float = 32.0,
-        lattice: int = 33,
+        lattice: int = 17,
         max_tiles: int = 1_000_000,
     ) -> None:
         self.field = field
@@ -427,13 +468,21 @@ class CoarseTiles:
         """Horizontal distance a ray may travel while :meth:`highest_around` holds."""
         return self.SKIP_RADIUS * self.tile
 
-    def _tile_of(
-        self, x: FloatArray, y: FloatArray
-    ) -> tuple[IntArray, IntArray, NDArray[np.bool_]]:
+    def locate(self, x: FloatArray, y: FloatArray) -> tuple[IntArray, NDArray[np.bool_]]:
+        """Flat index of the cached tile under each point, and whether it is cached.
+
+        Args:
+            x: (N,) world x.
+            y: (N,) world y.
+
+        Returns:
+            (N,) flat indices (only valid where cached) and (N,) cached flags.
+        """
+        ny, nx = self.state.shape
         jx = np.floor(x / self.tile).astype(np.int64) - self.ix0
         jy = np.floor(y / self.tile).astype(np.int64) - self.iy0
-        ny, nx = self.state.shape
-        return jx, jy, (jx >= 0) & (jx < nx) & (jy >= 0) & (jy < ny)
+        ok = (jx >= 0) & (jx < nx) & (jy >= 0) & (jy < ny)
+        return jy * nx + jx, ok
 
     def cover_box(self, x0: float, y0: float, x1: float, y1: float) -> None:
         """Builds every tile overlapping a world box (within ``max_tiles``).
@@ -448,18 +497,20 @@ class CoarseTiles:
         iy = np.arange(math.floor(y0 / self.tile), math.floor(y1 / self.tile) + 1)
         if ix.size * iy.size > self.max_tiles:
             return
-        gx, gy = np.meshgrid(ix, iy)
-        self._cover(gx.ravel(), gy.ravel())
-        jx, jy, ok = self._tile_of((gx.ravel() + 0.5) * self.tile, (gy.ravel() + 0.5) * self.tile)
+        gx, gy = (g.ravel() for g in np.meshgrid(ix, iy))
+        self._cover(gx, gy)
+        jx, jy = gx - self.ix0, gy - self.iy0
+        ny, nx = self.state.shape
+        ok = (jx >= 0) & (jx < nx) & (jy >= 0) & (jy < ny)
         if ok.any():
             self._build(jx[ok], jy[ok])
 
-    def highest_around(self, x: FloatArray, y: FloatArray) -> FloatArray:
-        """Highest surface within :attr:`skip_mm` of each point (inf where unknown).
+    def highest_around(self, index: IntArray, cached: NDArray[np.bool_]) -> FloatArray:
+        """Highest surface within :attr:`skip_mm` of located points (inf where unknown).
 
         Args:
-            x: (N,) world x.
-            y: (N,) world y.
+            index: Flat tile indices from :meth:`locate`.
+            cached: Cached flags from :meth:`locate`.
 
         Returns:
             (N,) upper bounds of the field near the points.
@@ -470,16 +521,20 @@ class CoarseTiles:
             padded = np.pad(self.top, self.SKIP_RADIUS, constant_values=np.inf)
             dilated = cv2.dilate(padded.astype(np.float32), kernel, borderValue=np.inf)
             r = self.SKIP_RADIUS
-            self._around = dilated[r : r + self.top.shape[0], r : r + self.top.shape[1]].astype(
-                float
-            )
-        jx, jy, ok = self._tile_of(x, y)
-        out = np.full(x.shape, np.inf)
-        out[ok] = self._around[jy[ok], jx[ok]]
+            around = dilated[r : r + self.top.shape[0], r : r + self.top.shape[1]]
+            self._around = around.astype(float).ravel()
+        if cached.all():
+            return self._around[index]
+        out = np.full(index.shape, np.inf)
+        out[cached] = self._around[index[cached]]
         return out
 
     def query(
-        self, x: FloatArray, y: FloatArray, want_label: bool
+        self,
+        x: FloatArray,
+        y: FloatArray,
+        want_label: bool,
+        located: tuple[IntArray, NDArray[np.bool_]] | None = None,
     ) -> tuple[FloatArray, NDArray[np.int32] | None]:
         """Height (and label) of the field at points outside every detail region.
 
@@ -487,33 +542,37 @@ class CoarseTiles:
             x: (N,) world x.
             y: (N,) world y.
             want_label: Also return labels.
+            located: The points' :meth:`locate` result, when already known.
 
         Returns:
             (N,) heights and (N,) labels (None unless asked for).
         """
-        self._cover(
-            np.floor(x / self.tile).astype(np.int64), np.floor(y / self.tile).astype(np.int64)
-        )
-        jx, jy, cached = self._tile_of(x, y)
+        index, cached = located if located is not None else self.locate(x, y)
+        if not cached.all():
+            self._cover(
+                np.floor(x / self.tile).astype(np.int64), np.floor(y / self.tile).astype(np.int64)
+            )
+            index, cached = self.locate(x, y)
         state = np.full(x.shape, self._MIXED, dtype=np.int8)
-        state[cached] = self.state[jy[cached], jx[cached]]
+        state[cached] = self.state.ravel()[index[cached]]
         unknown = state == self._UNKNOWN
         if unknown.any():
-            self._build(jx[unknown], jy[unknown])
-            state[cached] = self.state[jy[cached], jx[cached]]
+            nx = self.state.shape[1]
+            self._build(index[unknown] % nx, index[unknown] // nx)
+            state[cached] = self.state.ravel()[index[cached]]
         uniform = state == self._UNIFORM
         h = np.empty(x.shape)
-        h[uniform] = self.height[jy[uniform], jx[uniform]]
+        h[uniform] = self.height.ravel()[index[uniform]]
         exact = ~uniform
         points = np.column_stack([x[exact], y[exact]]) if exact.any() else None
-        if points is not None:
-            h[exact] = np.asarray(self.field.height(points), dtype=float)
         if not want_label:
+            if points is not None:
+                h[exact] = np.asarray(self.field.height(points), dtype=float)
             return h, None
         labels = np.empty(x.shape, dtype=np.int32)
-        labels[uniform] = self.label[jy[uniform], jx[uniform]]
+        labels[uniform] = self.label.ravel()[index[uniform]]
         if points is not None:
-            labels[exact] = np.asarray(self.field.label(points), dtype=np.int32)
+            h[exact], labels[exact] = height_and_label(self.field, points)
         return h, labels
 
     def _cover(self, ix: IntArray, iy: IntArray) -> None:
@@ -563,8 +622,7 @@ class CoarseTiles:
         gx, gy = np.broadcast_arrays(gx, gy)
         px, py = gx.ravel(), gy.ravel()
         points = np.column_stack([px, py])
-        h = np.asarray(self.field.height(points), dtype=float).reshape(gx.shape)
-        lab = np.asarray(self.field.label(points), dtype=np.int32).reshape(gx.shape)
+        h, lab = (a.reshape(gx.shape) for a in height_and_label(self.field, points))
         free = (self.grids.region_at(px, py) < 0).reshape(gx.shape)
         axes = (1, 2)
         h_hi = np.where(free, h, -np.inf).max(axis=axes)
@@ -604,6 +662,8 @@ class FieldCache:
         self.settings = settings
         self.grids = DetailGrids(field, settings)
         self.tiles = CoarseTiles(field, self.grids)
+        # Ray casts grow the tiles, so renderings of one field take turns.
+        self.lock = threading.Lock()
 
     def matches(self, field: HeightField, settings: RayCastSettings) -> bool:
         """True when this cache was built for ``field`` with ``settings``."""
@@ -616,6 +676,7 @@ class FieldCache:
 
 _CACHE: OrderedDict[int, FieldCache] = OrderedDict()
 _CACHE_SIZE = 8
+_CACHE_LOCK = threading.Lock()
 
 
 def field_cache(field: HeightField, settings: RayCastSettings) -> FieldCache:
@@ -632,19 +693,21 @@ def field_cache(field: HeightField, settings: RayCastSettings) -> FieldCache:
         The field's cache.
     """
     key = id(field)
-    entry = _CACHE.get(key)
-    if entry is None or not entry.matches(field, settings):
-        entry = FieldCache(field, settings)
-        _CACHE[key] = entry
-    _CACHE.move_to_end(key)
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return entry
+    with _CACHE_LOCK:
+        entry = _CACHE.get(key)
+        if entry is None or not entry.matches(field, settings):
+            entry = FieldCache(field, settings)
+            _CACHE[key] = entry
+        _CACHE.move_to_end(key)
+        while len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
+        return entry
 
 
 def clear_cache() -> None:
     """Forgets every cached field."""
-    _CACHE.clear()
+    with _CACHE_LOCK:
+        _CACHE.clear()
 
 
 class _RayCaster:
@@ -686,13 +749,27 @@ class _RayCaster:
             return np.zeros(0)
         return self.tiles.query(x, y, want_label=False)[0]
 
-    def _coarse_height(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, IntArray]:
+    def _coarse_height(self, x: FloatArray, y: FloatArray) -> FloatArray:
         """Field height with every detail region raised to a solid block at its zmax."""
+        return self._coarse_probe(x, y)[0]
+
+    def _coarse_probe(
+        self,
+        x: FloatArray,
+        y: FloatArray,
+        located: tuple[IntArray, NDArray[np.bool_]] | None = None,
+    ) -> tuple[FloatArray, IntArray]:
+        """:meth:`_coarse_height` and the region under each point (-1 for none)."""
         region = self.grids.region_at(x, y)
-        h = np.empty(x.shape)
         inside = region >= 0
+        if not inside.any():
+            return self.tiles.query(x, y, want_label=False, located=located)[0], region
+        h = np.empty(x.shape)
         h[inside] = self.grids.zmax[region[inside]]
-        h[~inside] = self._field_height(x[~inside], y[~inside])
+        out = ~inside
+        if out.any():
+            sub = None if located is None else (located[0][out], located[1][out])
+            h[out] = self.tiles.query(x[out], y[out], want_label=False, located=sub)[0]
         return h, region
 
     def _true_height(self, x: FloatArray, y: FloatArray) -> FloatArray:
@@ -775,23 +852,27 @@ class _RayCaster:
             The rays that left a detail region without a hit, with their state, to march on.
         """
         coarse_step, skip_step = self.grids.coarse_step_mm, self.tiles.skip_mm
-        found: list[tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]] = []
+        found: list[tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray, IntArray]] = []
         while ids.size:
             x, y, z = self._points(ids, t)
             dz = self.dz[ids]
             # Above everything within skip_step around: jump to that height in one step,
             # without asking the field. The bound then stands in for the height under the
             # ray, which keeps the flat-face test of a landing exact.
-            h = self.tiles.highest_around(x, y)
-            skip = (z > h + _ON_SURFACE_MM) & (dz < 0)
+            index, cached = self.tiles.locate(x, y)
+            h = self.tiles.highest_around(index, cached)
+            skip = z > h + _ON_SURFACE_MM
             probe = np.flatnonzero(~skip)
-            h[probe] = self._coarse_height(x[probe], y[probe])[0]
+            region = np.full(ids.shape, -1, dtype=np.int64)
+            h[probe], region[probe] = self._coarse_probe(
+                x[probe], y[probe], (index[probe], cached[probe])
+            )
             below = z <= h + _ON_SURFACE_MM
             if below.any():
                 first = np.isnan(prev_t[below])
                 ta = np.where(first, t[below], prev_t[below])
                 ha = np.where(first, h[below], prev_h[below])
-                found.append((ids[below], ta, t[below], ha, h[below]))
+                found.append((ids[below], ta, t[below], ha, h[below], region[below]))
             keep = ~below & (t < self.t_hi[ids])
             ids, t, h, dz, skip = ids[keep], t[keep], h[keep], dz[keep], skip[keep]
             t_next = t + np.where(skip, skip_step, coarse_step) / self.dxy[ids]
@@ -801,18 +882,16 @@ class _RayCaster:
             prev_t, prev_h, t = t, h, np.maximum(t_next, t)
         if not found:
             return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros(0)
-        ids, ta, tb, ha, hb = (np.concatenate(parts) for parts in zip(*found, strict=True))
+        ids, ta, tb, ha, hb, region = (np.concatenate(parts) for parts in zip(*found, strict=True))
 
         # A step that ends inside a detail block needs no bisection on the block's walls:
         # the block is entered where its box says, unless the ray was below the surface
         # just before that entry (a coarse wall in front of the block).
-        x, y, _ = self._points(ids, tb)
-        region = self.grids.region_at(x, y)
         boxed = np.flatnonzero(region >= 0)
         t_entry, _ = self._box_interval(ids[boxed], region[boxed], ta[boxed])
         t_before = t_entry - 1e-6 * np.maximum(t_entry, 1.0)
         x, y, z = self._points(ids[boxed], t_before)
-        h_before, _ = self._coarse_height(x, y)
+        h_before = self._coarse_height(x, y)
         blocked = (t_before > ta[boxed]) & (z <= h_before + _ON_SURFACE_MM)
         direct = np.zeros(ids.shape, dtype=bool)
         direct[boxed[~blocked]] = True
@@ -823,16 +902,19 @@ class _RayCaster:
         fine_prev_t, fine_prev_h = t_before[~blocked], h_before[~blocked]
 
         def coarse(sel: IntArray, x: FloatArray, y: FloatArray) -> FloatArray:
-            return self._coarse_height(x, y)[0]
+            return self._coarse_height(x, y)
 
         rest = ~direct
         ids, ta, tb, ha, hb = ids[rest], ta[rest], tb[rest], ha[rest], hb[rest]
+        region = region[rest]
+        tb_found = tb.copy()
         ta, tb, ha, hb, wall = self._refine(ids, ta, tb, ha, hb, coarse)
-        x, y, _ = self._points(ids, tb)
-        region = self.grids.region_at(x, y)
+        moved = np.flatnonzero(tb != tb_found)
+        x, y, _ = self._points(ids[moved], tb[moved])
+        region[moved] = self.grids.region_at(x, y)
         into_region = region >= 0
         done = ~into_region
-        self._record(ids[done], ta[done], tb[done], wall[done])
+        self._record(ids[done], ta[done], tb[done], wall[done], region[done])
         return self._fine_march(
             np.concatenate([fine_ids, ids[into_region]]),
             np.concatenate([fine_region, region[into_region]]),
@@ -988,8 +1070,9 @@ class _RayCaster:
     ) -> None:
         """Stores depth, label and normal of converged hits.
 
-        Hits found by a fine march take their label from the same grid cell that decided
-        the hit (``region`` given), so a hit on a region's boundary stays consistent.
+        ``region`` is the region under each hit when known (-1 for none). Hits found by a
+        fine march take their label from the same grid cell that decided the hit, so a hit
+        on a region's boundary stays consistent.
         """
         if ids.size == 0:
             return
@@ -997,7 +1080,15 @@ class _RayCaster:
         if region is None:
             labels = self._true_label(xb, yb)
         else:
-            labels = self.grids.label[self.grids.cell_index(region, xb, yb)]
+            labels = np.empty(ids.shape, dtype=np.int32)
+            inside = region >= 0
+            cells = self.grids.cell_index(region[inside], xb[inside], yb[inside])
+            labels[inside] = self.grids.label[cells]
+            outside = ~inside
+            if outside.any():
+                tile_labels = self.tiles.query(xb[outside], yb[outside], want_label=True)[1]
+                assert tile_labels is not None
+                labels[outside] = tile_labels
         normals = np.zeros((ids.size, 3))
         normals[:, 2] = 1.0
         w = np.flatnonzero(wall)
@@ -1077,9 +1168,10 @@ def cast_rays(
     """
     settings = settings or RayCastSettings()
     cache = field_cache(field, settings)
-    return _RayCaster(
-        cache, np.asarray(origin, float), np.asarray(directions, float), settings, rad_per_px
-    ).run()
+    with cache.lock:
+        return _RayCaster(
+            cache, np.asarray(origin, float), np.asarray(directions, float), settings, rad_per_px
+        ).run()
 
 
 def shade(
@@ -1104,20 +1196,25 @@ def shade(
         (N, 3) uint8 colours.
     """
     albedo = palette.albedo(hits.labels)
-    brightness = np.full(hits.t.shape, 1.0, dtype=np.float32)
-    hit = hits.hit
-    lambert = np.clip(hits.normals @ lighting.unit_direction(), 0.0, None).astype(np.float32)
-    brightness[hit] = lighting.ambient + lighting.diffuse * lambert[hit]
-    z = origin[2] + hits.t * directions[:, 2]
-    for label in np.unique(hits.labels[hits.labels >= LABEL_HOLE_BASE]):
+    # Products written out: a BLAS matrix-vector call on a tall array is much slower when
+    # OpenBLAS threads compete for busy cores.
+    light = lighting.unit_direction()
+    n = hits.normals
+    lambert = np.maximum(n[:, 0] * light[0] + n[:, 1] * light[1] + n[:, 2] * light[2], 0.0)
+    brightness = np.where(hits.hit, lighting.ambient + lighting.diffuse * lambert, 1.0)
+    in_hole = np.flatnonzero(hits.labels >= LABEL_HOLE_BASE)
+    hole_labels = hits.labels[in_hole]
+    z = origin[2] + hits.t[in_hole] * directions[in_hole, 2]
+    for label in np.unique(hole_labels):
         rim = grids.rim_height(int(label))
         if rim is None:
             continue
-        sel = hits.labels == label
+        sel = hole_labels == label
         below_rim = np.clip((rim - z[sel]) / palette.cavity_depth_mm, 0.0, 1.0)
-        brightness[sel] *= (1.0 - (1.0 - palette.cavity_floor) * below_rim).astype(np.float32)
-    colour = albedo * brightness[:, None] * np.asarray(lighting.tint, dtype=np.float32)
-    return np.clip(np.rint(colour * 255.0), 0, 255).astype(np.uint8)
+        brightness[in_hole[sel]] *= 1.0 - (1.0 - palette.cavity_floor) * below_rim
+    tint = np.asarray(lighting.tint, dtype=np.float32) * 255.0
+    colour = albedo * (brightness.astype(np.float32)[:, None] * tint)
+    return np.clip(np.rint(colour), 0, 255).astype(np.uint8)
 
 
 def render(
@@ -1166,7 +1263,8 @@ def render(
     origin, directions = camera_rays(intrinsics, T)
     cache = field_cache(field, settings)
     rad_per_px = 1.0 / math.sqrt(intrinsics.fx * intrinsics.fy)
-    hits = _RayCaster(cache, origin, directions, settings, rad_per_px).run()
+    with cache.lock:
+        hits = _RayCaster(cache, origin, directions, settings, rad_per_px).run()
     h, w = intrinsics.height, intrinsics.width
     rgb = shade(hits, directions, cache.grids, origin, lighting, palette or Palette()).reshape(
         h, w, 3

@@ -17,6 +17,9 @@ from bt_insert.errors import DeviceError
 
 FloatArray = NDArray[np.float64]
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
+
 
 class SimRobot:
     """Simulated arm.
@@ -85,9 +88,8 @@ class SimRobot:
                 f"SimRobot: refused setpoint: not a finite 4x4 transform (shape {T.shape})"
             )
         R = T[:3, :3]
-        if not np.allclose(T[3], (0.0, 0.0, 0.0, 1.0)) or not np.allclose(
-            R @ R.T, np.eye(3), atol=1e-6
-        ):
+        last_row_error = float(np.abs(T[3] - _LAST_ROW).max())
+        if last_row_error > 1e-9 or float(np.abs(R @ R.T - _EYE3).max()) > 1e-6:
             raise DeviceError("SimRobot: refused setpoint: not a rigid transform")
         jump = float(np.linalg.norm(T[:3, 3] - self._pose[:3, 3]))
         if jump > self._max_step:

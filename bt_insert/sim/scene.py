@@ -9,6 +9,23 @@ connector needs a new file, not new code.
 Frames: the world has z up and the table top at ``table_z``. Each hole has its own frame
 with the origin on the plate top at the opening's area centroid, z up, and x along the
 hole's canonical (long) axis; outlines and features are given in that frame.
+
+Scene file keys (unknown keys are errors; lengths in mm, angles in degrees)::
+
+    name, description, table_z_mm
+    plate: {size_mm: [w, h], top_z_mm, placement: {xy_mm, yaw_deg,
+            randomize: {x_mm: [lo, hi], y_mm: [lo, hi], yaw_deg: [lo, hi]}}}
+    defaults: {clearance_mm, chamfer_mm}
+    holes: - {name, at: [x, y] (plate frame), yaw_deg, depth_mm, outline: SHAPE,
+              clearance_mm, chamfer_mm,
+              features: - {name, kind: solid | slot, depth_mm, outline: SHAPE}}
+    clutter: - {name, outline: SHAPE, at: [x, y] (world), yaw_deg, height_mm}
+
+    SHAPE = one of {rect: [w, h]}, {stadium: [w, h]}, {circle: diameter},
+            {polygon: [[x, y], ...]}, {regular: {sides, circumradius, phase_deg}},
+            {star: {points, outer, inner, phase_deg}}, plus optional rotate_deg and at.
+
+Outlines are re-centred on the outline's area centroid (features move with it).
 """
 
 from __future__ import annotations
