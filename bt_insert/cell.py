@@ -285,6 +285,55 @@ class RGBDFrame:
         return self
 
 
+@dataclass(frozen=True)
+class CaptureRegion:
+    """A hint to a camera: the caller only needs the pixels that show this world sphere.
+
+    A real camera returns its full frame anyway; the simulated one renders only the
+    pixels inside the region's projection and leaves the rest empty (depth 0), which is
+    what makes close-up views cheap to simulate.
+
+    Attributes:
+        center_world: (3,) centre of the sphere in the world, mm.
+        radius_mm: Its radius.
+    """
+
+    center_world: NDArray[np.float64]
+    radius_mm: float
+
+    def pixel_box(
+        self, intrinsics: CameraIntrinsics, T_world_camera: NDArray[np.float64]
+    ) -> tuple[int, int, int, int] | None:
+        """Pixel box ``(x0, y0, x1, y1)`` (end exclusive) covering the sphere's projection.
+
+        Args:
+            intrinsics: Camera intrinsics.
+            T_world_camera: Camera pose.
+
+        Returns:
+            The box clipped to the image, or None when the sphere is not in front of the
+            camera or misses the image.
+        """
+        from bt_insert.geometry import invert, transform_points
+
+        center = transform_points(invert(T_world_camera), np.asarray(self.center_world, float))
+        r = float(self.radius_mm)
+        if center[2] - r <= 1e-6:
+            return None
+        corners = center + r * np.array(
+            [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float
+        )
+        u = intrinsics.fx * corners[:, 0] / corners[:, 2] + intrinsics.cx
+        v = intrinsics.fy * corners[:, 1] / corners[:, 2] + intrinsics.cy
+        x0 = max(0, int(np.floor(u.min())))
+        y0 = max(0, int(np.floor(v.min())))
+        x1 = min(intrinsics.width, int(np.ceil(u.max())) + 1)
+        y1 = min(intrinsics.height, int(np.ceil(v.max())) + 1)
+        if x0 >= x1 or y0 >= y1:
+            return None
+        return x0, y0, x1, y1
+
+
 @runtime_checkable
 class Camera(Protocol):
     """An RGB-D camera whose world pose at capture is known."""
@@ -294,8 +343,13 @@ class Camera(Protocol):
         """Intrinsics of the aligned colour and depth images."""
         ...
 
-    def capture(self) -> RGBDFrame:
-        """Captures one aligned RGB-D frame with the camera's world pose at that instant."""
+    def capture(self, region: CaptureRegion | None = None) -> RGBDFrame:
+        """Captures one aligned RGB-D frame with the camera's world pose at that instant.
+
+        Args:
+            region: Optional hint of the part of the scene the caller needs; pixels outside
+                it may be left empty. A camera is free to ignore it.
+        """
         ...
 
 

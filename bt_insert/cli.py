@@ -14,6 +14,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 os.environ.setdefault("PY_TREES_DISABLE_COLORS", "1")
+# Set before numpy loads: threaded BLAS on tall (N, 3) products is far slower on few cores
+# and competes with the control loop.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from bt_insert.errors import DeviceError, InputError, SafetyAbort  # noqa: E402
 

@@ -276,8 +276,8 @@ class RobotDriverConfig(Section):
     pc_address: str = Field(default="192.168.0.2", description="This PC's IP (ENET:...)")
     local_port: int = Field(default=0, ge=0, le=65535, description="UDP port here; 0 = any")
     controller: Literal["R", "D", "Q"] = Field(default="D", description="R/D 3.5 ms, Q 7.1 ms")
-    max_step_mm: float = Field(default=1.0, gt=0, description="Largest translation per cycle")
-    max_step_deg: float = Field(default=0.5, gt=0, description="Largest rotation per cycle")
+    max_step_mm: float = Field(default=1.5, gt=0, description="Largest translation per cycle")
+    max_step_deg: float = Field(default=1.0, gt=0, description="Largest rotation per cycle")
     timeout_periods: int = Field(default=2, ge=1, description="Cycles without reply -> fault")
     reply_window_periods: float = Field(default=1.0, gt=0, description="Wait for each reply")
     connect_timeout_s: float = Field(default=2.0, gt=0, description="Wait for the handshake")
@@ -371,6 +371,19 @@ class SimConfig(Section):
     capture_yaw_deg: float = Field(5.0, ge=0, description="Largest yaw error the compliance corrects")
     robot_max_step_mm: float = Field(10.0, gt=0, description="Largest setpoint jump per cycle")
     record_trajectory: int = Field(0, ge=0, description="Applied setpoints kept for tests (0 = none)")
+    ft_rate_hz: int = Field(
+        333,
+        description=(
+            "Output rate the simulated RFT sensor is set to (cell.ft.rate_hz is the real"
+            " sensor's). Every CAN frame costs simulation time and the 3.5 ms loop reads one"
+            " sample per cycle, so the simulation streams at 333 Hz by default."
+        ),
+    )
+
+    @field_validator("ft_rate_hz")
+    @classmethod
+    def _known_rate(cls, value: int) -> int:
+        return FTSensorConfig._known_rate(value)
 
 
 class TreeConfig(Section):

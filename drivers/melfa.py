@@ -306,9 +306,15 @@ class MelfaRobot:
             reply = self._await_reply(self._counter, min(self._reply_deadline(), deadline))
             if reply is not None:
                 return reply
+        rejected = ""
+        if self.stats.malformed or self.stats.wrong_counter:
+            rejected = (
+                f" ({self.stats.malformed} datagrams of the wrong size and "
+                f"{self.stats.wrong_counter} with another CCount were rejected)"
+            )
         raise DeviceError(
             f"MELFA {self.endpoint}: no answer to the null command within "
-            f"{self._config.connect_timeout_s} s; is the robot program running Mxt "
+            f"{self._config.connect_timeout_s} s{rejected}; is the robot program running Mxt "
             f"with ENET:{self._config.pc_address} (`bt-insert cell melfa-program`)?"
         )
 

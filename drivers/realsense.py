@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from bt_insert.cell import CameraIntrinsics, Clock, RGBDFrame, Robot
+from bt_insert.cell import CameraIntrinsics, CaptureRegion, Clock, RGBDFrame, Robot
 from bt_insert.config import CameraDriverConfig
 from bt_insert.errors import DeviceError, InputError
 from bt_insert.geometry import check_transform, compose
@@ -321,8 +321,11 @@ class RealSenseCamera:
         """Metres per raw depth unit of the source."""
         return self._source.depth_scale_m
 
-    def capture(self) -> RGBDFrame:
+    def capture(self, region: CaptureRegion | None = None) -> RGBDFrame:
         """Captures one aligned frame with the camera's world pose.
+
+        Args:
+            region: Ignored: the device always delivers the full frame.
 
         Returns:
             The checked frame.

@@ -101,8 +101,8 @@ def test_invalid_config_names_the_key_path(
 @pytest.mark.parametrize(
     ("section", "edit", "expected"),
     [
-        ("motion", {"max_velocity_mm_s": 400.0}, "motion.max_velocity_mm_s 400.0 moves 1.400 mm"),
-        ("motion", {"max_angular_velocity_rad_s": 3.0}, "more than cell.robot.max_step_deg 0.5"),
+        ("motion", {"max_velocity_mm_s": 600.0}, "motion.max_velocity_mm_s 600.0 moves 2.100 mm"),
+        ("motion", {"max_angular_velocity_rad_s": 6.0}, "more than cell.robot.max_step_deg 1.0"),
         ("cell.ft", {"interface": "virtual"}, "cell.ft.interface is 'virtual'"),
         ("cell.camera", {"fps": 60}, "(cell.camera.fps)"),
         ("views.peg", {"source": "camera"}, "the real cell has no peg camera"),

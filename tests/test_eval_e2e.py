@@ -168,21 +168,22 @@ def test_episode_specs_are_placement_major_and_checked() -> None:
 
 
 @pytest.mark.slow
-def test_run_one_placement_two_pegs_same_with_two_workers(tmp_path: Path) -> None:
-    kwargs = {"placements": 1, "seed": 2, "pegs": ["usb-c", "dc-jack"], "progress": False}
-    results, files = run_e2e(tmp_path / "one", workers=1, **kwargs)  # type: ignore[arg-type]
-    assert results["n_episodes"] == 2 and len(results["episodes"]) == 2
-    assert set(results["per_connector"]) == {"usb-c", "dc-jack"}
-    assert 0 <= results["first_attempt_success"] <= results["success_with_retries"] <= 2
-    assert results["mean_sim_time_s"] > 0
+def test_two_workers_give_the_results_of_one(tmp_path: Path) -> None:
+    # Two pegs side by side in two processes; one of them again alone in this process.
+    parallel, files = run_e2e(
+        tmp_path / "two", placements=1, seed=2, pegs=["dc-jack", "usb-c"], workers=2, progress=False
+    )
+    assert parallel["n_episodes"] == 2 and set(parallel["per_connector"]) == {"dc-jack", "usb-c"}
+    assert 0 <= parallel["first_attempt_success"] <= parallel["success_with_retries"] <= 2
+    assert parallel["mean_sim_time_s"] > 0
     for role in ("results", "success_by_connector", "failure_breakdown"):
         assert files[role].is_file()
-    assert (tmp_path / "one" / "episodes" / "p00-usb-c" / "summary.json").is_file()
-    parallel, _ = run_e2e(tmp_path / "two", workers=2, **kwargs)  # type: ignore[arg-type]
+    assert (tmp_path / "two" / "episodes" / "p00-usb-c" / "summary.json").is_file()
+    _, alone_files = run_e2e(tmp_path / "one", placements=1, seed=2, pegs=["usb-c"], progress=False)
+    alone = json.loads(alone_files["results"].read_text())
     saved = json.loads(files["results"].read_text())
-    for data in (saved, parallel):
-        data.pop("run")
-    assert parallel == saved
+    assert saved["episodes"][1] == alone["episodes"][0]
+    assert saved["per_connector"]["usb-c"] == alone["per_connector"]["usb-c"]
 
 
 def test_figures_from_a_summary(tmp_path: Path) -> None:

@@ -191,11 +191,11 @@ def test_jump_is_refused_before_sending(emulator: MelfaEmulator, robot: MelfaRob
     base = robot.read_pose()
     target = base.copy()
     target[0, 3] += 5.0
-    with pytest.raises(DeviceError, match=r"5\.000 mm.*max_step_mm = 1\.0 mm"):
+    with pytest.raises(DeviceError, match=r"5\.000 mm.*max_step_mm = 1\.5 mm"):
         robot.command(target)
     turned = base.copy()
     turned[:3, :3] = rot_z(math.radians(2.0)) @ base[:3, :3]
-    with pytest.raises(DeviceError, match=r"2\.000 deg.*max_step_deg = 0\.5 deg"):
+    with pytest.raises(DeviceError, match=r"2\.000 deg.*max_step_deg = 1\.0 deg"):
         robot.command(turned)
     broken = base.copy()
     broken[2, 3] = np.nan
@@ -236,3 +236,10 @@ def test_unwrap_and_step_helpers() -> None:
     distance, angle = setpoint_step(ref, out)
     assert distance == 0.0
     assert angle == pytest.approx(math.degrees(0.02 * math.sqrt(2)), rel=1e-3)
+
+
+def test_handshake_reports_rejected_answers(emulator: MelfaEmulator) -> None:
+    emulator.inject(0, Fault.SHORT_ONLY)
+    robot = make_robot(emulator.port, connect_timeout_s=0.3, reply_window_periods=100.0)
+    with pytest.raises(DeviceError, match="1 datagrams of the wrong size"):
+        robot.connect()

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from episode_support import sim_config
 from melfa_emulator import MelfaEmulator
 
-from bt_insert.config import Config, RobotDriverConfig, with_overrides
+from bt_insert.config import RobotDriverConfig
 from bt_insert.drivers.melfa import MelfaRobot
 from bt_insert.drivers.melfa_protocol import Command
 from bt_insert.runner import Outcome, run_episode
@@ -19,12 +20,13 @@ from bt_insert.sim.cell import build_sim_cell
 
 
 def test_insertion_tree_runs_through_the_melfa_driver(tmp_path: Path) -> None:
-    config = with_overrides(Config(), {"sim.scene": "nuc-backpanel", "sim.peg": "hdmi"})
+    # A Q-type controller's 7.1 ms cycle halves the exchanges of the episode.
+    config = sim_config(cell__cycle_time_s=0.0071)
     cell = build_sim_cell(config)
     sim_arm = cell.robot
     emulator = MelfaEmulator(arm=sim_arm).start()
     settings = RobotDriverConfig(
-        address="127.0.0.1", port=emulator.port, controller="D", reply_window_periods=30.0
+        address="127.0.0.1", port=emulator.port, controller="Q", reply_window_periods=30.0
     )
     robot = MelfaRobot(settings)
     try:
@@ -41,7 +43,7 @@ def test_insertion_tree_runs_through_the_melfa_driver(tmp_path: Path) -> None:
 
     assert result.outcome == Outcome.INSERTED, result.reason
     moves = emulator.moves()
-    assert len(moves) > 1000
+    assert len(moves) > 500
     assert [packet.c_count for packet in moves] == list(range(1, len(moves) + 1))
     assert emulator.received[-1].command == Command.END
     assert emulator.alarm is None

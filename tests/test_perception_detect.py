@@ -29,7 +29,7 @@ INTRINSICS = CameraIntrinsics(width=320, height=240, fx=920.0, fy=920.0, cx=159.
 
 @dataclass(frozen=True)
 class Slot:
-    """A rectangular opening in the plate: centre, yaw (rad), length, width, depth (None = no depth)."""
+    """A rectangular plate opening: centre, yaw (rad), length, width, depth (None: no depth)."""
 
     x: float
     y: float
@@ -44,7 +44,14 @@ def ray_cast(
 ) -> RGBDFrame:
     """Depth of a table (z=0) with a raised plate centred at the origin holding slots."""
     u, v = np.meshgrid(np.arange(INTRINSICS.width), np.arange(INTRINSICS.height))
-    q = np.stack([(u - INTRINSICS.cx) / INTRINSICS.fx, (v - INTRINSICS.cy) / INTRINSICS.fy, np.ones(u.shape)], -1)
+    q = np.stack(
+        [
+            (u - INTRINSICS.cx) / INTRINSICS.fx,
+            (v - INTRINSICS.cy) / INTRINSICS.fy,
+            np.ones(u.shape),
+        ],
+        -1,
+    )
     d = q @ T_world_camera[:3, :3].T
     o = T_world_camera[:3, 3]
 
@@ -63,7 +70,7 @@ def ray_cast(
         floor = 0.0 if slot.depth is None else hit(plate_z - slot.depth)[0]
         s = np.where(inside, floor, s)
     depth = np.round(s).astype(np.uint16)
-    rgb = np.full(depth.shape + (3,), 128, np.uint8)
+    rgb = np.full((*depth.shape, 3), 128, np.uint8)
     return RGBDFrame(rgb=rgb, depth_mm=depth, intrinsics=INTRINSICS, T_world_camera=T_world_camera)
 
 
@@ -90,8 +97,11 @@ class FixedMasks:
         return self.masks
 
 
-def match(candidates: list, slot: Slot):  # noqa: ANN201 - test helper
-    return min(candidates, key=lambda c: np.hypot(c.centroid_world[0] - slot.x, c.centroid_world[1] - slot.y))
+def match(candidates: list, slot: Slot):
+    return min(
+        candidates,
+        key=lambda c: np.hypot(c.centroid_world[0] - slot.x, c.centroid_world[1] - slot.y),
+    )
 
 
 @pytest.mark.parametrize("tilt_deg", [0.0, 12.0])

@@ -33,7 +33,9 @@ def test_backproject_mask_round_trips_through_projection() -> None:
     assert points.valid_fraction == pytest.approx((240 - 1) / 240)
     uv = project_points(transform_points(invert(T), points.world), INTRINSICS)
     np.testing.assert_allclose(uv, points.uv, atol=1e-9)
-    np.testing.assert_allclose(points.camera[:, 2], depth[points.uv[:, 1].astype(int), points.uv[:, 0].astype(int)])
+    np.testing.assert_allclose(
+        points.camera[:, 2], depth[points.uv[:, 1].astype(int), points.uv[:, 0].astype(int)]
+    )
 
 
 def test_backproject_mask_rejects_mismatch_and_empty() -> None:

@@ -33,8 +33,8 @@ from bt_insert.perception.localisation import HoleCandidate, detect_holes
 from bt_insert.perception.segmentation import ClassicalSegmenter
 from bt_insert.perception.view_capture import (
     canonical_hole_view,
-    cross_view_pose,
     crop_hole_view,
+    cross_view_pose,
 )
 from bt_insert.perception.yaw import image_angle_of, min_area_rect_theta
 from bt_insert.sim.heightfield import LABEL_CLUTTER
@@ -200,7 +200,7 @@ def test_rotated_hand_eye_gives_world_coordinates(placements: list[Placement]) -
     )
     # The robot aims the camera obliquely at the plate; the frame's pose is what a camera
     # computes at capture: the robot pose times the hand-eye transform.
-    aim = look_at(centre + [30.0, -110.0, 420.0], centre) @ make_transform(rot_z(0.7))
+    aim = look_at(centre + np.array([30.0, -110.0, 420.0]), centre) @ make_transform(rot_z(0.7))
     T_world_tool = aim @ invert(T_tool_camera)
     T = T_world_tool @ T_tool_camera
     frame = frame_of(scene, T, 7)
@@ -218,11 +218,13 @@ def test_cross_view_of_a_detected_hole(placements: list[Placement]) -> None:
     close_up = CameraIntrinsics(width=400, height=400, fx=FULL.fx, fy=FULL.fy, cx=199.5, cy=199.5)
     for name in ("hdmi", "rj45"):
         hole = scene.hole(name)
-        candidate = min(candidates, key=lambda c: float(np.linalg.norm(c.centroid_world[:2] - hole.xy)))
+        candidate = min(
+            candidates, key=lambda c: float(np.linalg.norm(c.centroid_world[:2] - hole.xy))
+        )
         T_world_tool = cross_view_pose(candidate, CONFIG, T_tool_camera)
         T_world_camera = T_world_tool @ T_tool_camera
         assert T_world_camera[:3, 3] == pytest.approx(
-            candidate.centroid_world + [0.0, 0.0, CONFIG.views.view_distance_mm]
+            candidate.centroid_world + np.array([0.0, 0.0, CONFIG.views.view_distance_mm])
         )
         frame = frame_of(scene, T_world_camera, 1, intr=close_up)
         view = crop_hole_view(frame, candidate.centroid_world, "cross", CONFIG, candidate.size_mm)

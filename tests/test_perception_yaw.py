@@ -10,8 +10,14 @@ import pytest
 
 from bt_insert.cell import CameraIntrinsics
 from bt_insert.errors import InputError
-from bt_insert.geometry import angle_difference, invert, look_at, make_transform, rot_z
-from bt_insert.geometry import transform_points
+from bt_insert.geometry import (
+    angle_difference,
+    invert,
+    look_at,
+    make_transform,
+    rot_z,
+    transform_points,
+)
 from bt_insert.perception import yaw as yaw_module
 from bt_insert.perception.backprojection import project_points
 from bt_insert.perception.yaw import (
@@ -35,7 +41,10 @@ def rectangle_mask(
     v = direction_px(theta_deg + 90.0)
     c = np.array([size / 2.0, size / 2.0])
     corners = np.array(
-        [c + sa * length / 2 * u + sb * width / 2 * v for sa, sb in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
+        [
+            c + sa * length / 2 * u + sb * width / 2 * v
+            for sa, sb in ((1, 1), (-1, 1), (-1, -1), (1, -1))
+        ]
     )
     mask = np.zeros((size, size), np.uint8)
     cv2.fillPoly(mask, [np.round(corners * 16).astype(np.int32)], 1, shift=4)
@@ -156,7 +165,9 @@ def test_four_rotations_turn_image_depth_and_mask_together() -> None:
 INTRINSICS = CameraIntrinsics(width=640, height=480, fx=600.0, fy=600.0, cx=319.5, cy=239.5)
 
 
-def projected_angle(T_world_camera: np.ndarray, point: np.ndarray, yaw: float) -> tuple[float, tuple]:
+def projected_angle(
+    T_world_camera: np.ndarray, point: np.ndarray, yaw: float
+) -> tuple[float, tuple]:
     """Image angle and pixel of a world direction at ``yaw`` starting at ``point``."""
     ends = np.array([point, point + 5.0 * np.array([math.cos(yaw), math.sin(yaw), 0.0])])
     uv = project_points(transform_points(invert(T_world_camera), ends), INTRINSICS)

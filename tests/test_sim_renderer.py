@@ -383,8 +383,15 @@ def test_settings_bound_the_grid_size() -> None:
     np.testing.assert_allclose(coarse.t, fine.t)
 
 
-def test_scene_files(tmp_path: Path) -> None:
-    files = render_scene_files("nuc-backpanel", 1, tmp_path / "out")
+def test_scene_render_command_writes_consistent_files(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    assert main(["scene", "render", "nuc-backpanel", "--seed", "1", "--out", str(out)]) == 0
+    files = {
+        role: Path(path)
+        for role, path in (line.split(": ") for line in capsys.readouterr().out.splitlines())
+    }
     assert set(files) == {"rgb", "depth", "depth_mm", "masks", "scene"}
     description = json.loads(files["scene"].read_text())
     names = [hole["name"] for hole in description["holes"]]
@@ -411,23 +418,12 @@ def test_scene_files(tmp_path: Path) -> None:
     assert rgb is not None and rgb.shape == (720, 1280, 3)
 
 
-def test_cli_scene_render(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert (
-        main(
-            [
-                "scene",
-                "render",
-                "printed",
-                "--seed",
-                "2",
-                "--out",
-                str(tmp_path),
-                "--noise",
-                "realistic",
-            ]
-        )
-        == 0
-    )
-    assert (tmp_path / "scene.json").exists()
+def test_scene_render_command_rejects_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     assert main(["scene", "render", "no-such-scene", "--out", str(tmp_path / "x")]) == 2
     assert "no-such-scene" in capsys.readouterr().err
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(InputError, match="not a folder"):
+        render_scene_files("printed", 0, blocker)

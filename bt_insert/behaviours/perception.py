@@ -11,6 +11,7 @@ from py_trees.common import Status
 
 from bt_insert import blackboard
 from bt_insert.behaviours.base import MotionBehaviour, WorkerBehaviour
+from bt_insert.cell import CaptureRegion
 from bt_insert.errors import InputError
 from bt_insert.geometry import compose, invert, look_at
 from bt_insert.views import View, ViewPair
@@ -145,8 +146,12 @@ class CaptureViews(MotionBehaviour):
         camera, config = self.context.cell.camera, self.context.config
         candidate = self.board.candidates[step.candidate]
 
+        span = candidate.size_mm + 2.0 * config.views.crop_margin_mm
+        # Half the crop's diagonal, so the whole square crop lies inside the rendered region.
+        region = CaptureRegion(candidate.centroid_world, 0.75 * span)
+
         def job() -> View:
-            frame = camera.capture()
+            frame = camera.capture(region)
             return crop_hole_view(frame, candidate.centroid_world, step.kind, config, candidate.size_mm)
 
         return self.context.worker.submit(job)

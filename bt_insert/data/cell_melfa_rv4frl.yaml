@@ -21,8 +21,8 @@ cell:
     pc_address: 192.168.0.2     # this PC, opened by the robot program (ENET:...)
     local_port: 0               # 0 = any free UDP port here
     controller: D
-    max_step_mm: 1.0            # setpoints further apart within one cycle are refused
-    max_step_deg: 0.5
+    max_step_mm: 1.5            # setpoints further apart within one cycle are refused
+    max_step_deg: 1.0
     timeout_periods: 2          # cycles without a valid reply before the robot faults
     connect_timeout_s: 2.0
     filter_ms: 10               # Mxt filter time constant in the robot program

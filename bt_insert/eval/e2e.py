@@ -7,7 +7,8 @@ simulation with the realistic sensor noise, as in the paper's 12 placements x 5 
 Every attempt is judged against the simulator's truth, not the executive's belief: the
 hole an attempt went to is the scene hole nearest its target, and its yaw is right when
 the peg's footprint matches the hole's outline modulo the hole's rotational symmetry. An
-episode succeeds when the executive reports an insertion into the mating hole. Failed
+episode succeeds when the executive reports an insertion into the mating hole and the
+simulator agrees that the peg is in it. Failed
 attempts are attributed to one cause:
 
 * ``identification``: the attempt went to another hole (or to no hole at all);
@@ -306,6 +307,9 @@ def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
     verdicts = [judge_attempt(a, scene, spec.peg, grasp_yaw) for a in result.attempts]
     outcome = result.outcome.name.lower()
     success = outcome == "inserted" and any(v.cause is None for v in verdicts)
+    truth = (result.ground_truth or {}).get("inserted_hole", spec.peg if success else None)
+    # The executive's belief must match the simulator's: inserted, and into the mate.
+    success = success and truth == spec.peg
     first = success and verdicts[0].cause is None
     first_cause = None if first else (verdicts[0].cause if verdicts else "detection")
     return EpisodeSummary(

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from bt_insert.cell import CameraIntrinsics
 from bt_insert.errors import InputError
@@ -68,7 +68,7 @@ def mask_bbox(mask: NDArray[np.bool_]) -> BoundingBox:
     return BoundingBox(int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
 
 
-def pixel_rays(u: FloatArray, v: FloatArray, intrinsics: CameraIntrinsics) -> FloatArray:
+def pixel_rays(u: ArrayLike, v: ArrayLike, intrinsics: CameraIntrinsics) -> FloatArray:
     """Camera-frame rays through pixels, scaled to a unit z component.
 
     Args:

@@ -206,7 +206,7 @@ def localise_mask(
         area_mm2=area,
         theta_deg=theta,
         long_axis_world_yaw=yaw,
-        pixel_count=int(len(uv)),
+        pixel_count=len(uv),
         valid_depth_fraction=inside.valid_fraction,
         extent_mm=(along_px * scale, across_px * scale),
         mean_height_mm=float(np.mean(heights)),

@@ -11,7 +11,8 @@ Mask = NDArray[np.bool_]
 
 def disc(radius_px: int) -> NDArray[np.uint8]:
     """Elliptic structuring element of the given radius."""
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+    size = (2 * radius_px + 1, 2 * radius_px + 1)
+    return np.asarray(cv2.getStructuringElement(cv2.MORPH_ELLIPSE, size), dtype=np.uint8)
 
 
 def enclosed_pixels(surface: Mask) -> Mask:
@@ -49,7 +50,9 @@ def fill_holes_in_box(mask: Mask) -> Mask:
 
 def remove_specks(mask: Mask, min_pixels: int) -> Mask:
     """The mask without its 8-connected groups of fewer than ``min_pixels`` pixels."""
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        mask.astype(np.uint8), connectivity=8
+    )
     keep = np.zeros(count, dtype=bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_pixels
     return keep[labels]
@@ -117,7 +120,7 @@ def refine_by_intensity(
     if rim - core < min_contrast:
         return None
     dark = (gray < (rim + core) / 2.0) & dilate_mask(mask, reach_px)
-    count, labels = cv2.connectedComponents(dark.astype(np.uint8), connectivity=8)
+    _, labels = cv2.connectedComponents(dark.astype(np.uint8), connectivity=8)
     touched = np.unique(labels[dark & mask])
     touched = touched[touched > 0]
     if len(touched) == 0:

@@ -159,7 +159,7 @@ class ClassicalSegmenter:
         self,
         candidates: Mask,
         surface: Mask,
-        pixel_area: NDArray[np.float32],
+        pixel_area: NDArray[np.floating[Any]],
     ) -> list[Mask]:
         count, labels, stats, _ = cv2.connectedComponentsWithStats(
             candidates.astype(np.uint8), connectivity=8

@@ -59,7 +59,7 @@ def cross_view_camera_pose(target_world: FloatArray, distance_mm: float) -> Floa
         ``T_world_camera``.
     """
     target = np.asarray(target_world, dtype=float)
-    return look_at(target + [0.0, 0.0, distance_mm], target, up_hint=(0.0, 1.0, 0.0))
+    return look_at(target + np.array([0.0, 0.0, distance_mm]), target, up_hint=(0.0, 1.0, 0.0))
 
 
 def angled_view_camera_pose(
@@ -380,4 +380,6 @@ def peg_views_from_files(cross_path: Path, angled_path: Path) -> ViewPair:
     Raises:
         InputError: Naming the missing or unreadable file.
     """
-    return ViewPair(cross=read_view_image(cross_path, "cross"), angled=read_view_image(angled_path, "angled"))
+    return ViewPair(
+        cross=read_view_image(cross_path, "cross"), angled=read_view_image(angled_path, "angled")
+    )

@@ -16,7 +16,7 @@ the canonical crop whose +x axis is the image direction at ``theta``, and four v
 from __future__ import annotations
 
 import math
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
@@ -54,9 +54,7 @@ def mask_contour_points(mask: NDArray[np.bool_]) -> NDArray[np.int32]:
         raise InputError(f"mask must be 2-D, got shape {mask.shape}")
     if not np.any(mask):
         raise InputError("mask is empty: no pixel set")
-    contours, _ = cv2.findContours(
-        mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
-    )
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     return np.concatenate([c.reshape(-1, 2) for c in contours]).astype(np.int32)
 
 
@@ -91,8 +89,8 @@ def min_area_rect_theta(mask: NDArray[np.bool_]) -> float:
     # square or irregular shapes, where the other two are undefined, keep the rectangle.
     axis = principal_axis_theta(mask)
     if axis is not None and abs(_difference_mod_90(axis, theta)) <= _REFINE_AGREEMENT_DEG:
-        points = mask_contour_points(mask).astype(np.float64)
-        estimates = [axis, edge_fit_theta(points, axis)]
+        boundary = mask_contour_points(mask).astype(np.float64)
+        estimates = [axis, edge_fit_theta(boundary, axis)]
         offsets = [0.0, *(_difference_mod_90(e, theta) for e in estimates)]
         theta = (theta + float(np.median(offsets))) % 90.0
     return 0.0 if theta >= 90.0 - 1e-9 else theta
@@ -117,7 +115,10 @@ def edge_fit_theta(points: NDArray[np.float64], theta_deg: float) -> float:
         across = points @ direction_px(axis_deg + 90.0)
         middle = (along > along.min() + 1.5) & (along < along.max() - 1.5)
         numerator = denominator = 0.0
-        for side in (middle & (across <= across.min() + 1.0), middle & (across >= across.max() - 1.0)):
+        for side in (
+            middle & (across <= across.min() + 1.0),
+            middle & (across >= across.max() - 1.0),
+        ):
             if np.count_nonzero(side) < 3:
                 continue
             a, b = along[side] - along[side].mean(), across[side] - across[side].mean()
@@ -277,8 +278,8 @@ def similarity_crop(
     M[0, 2] += half - cx
     M[1, 2] += half - cy
     is_bool = image.dtype == np.bool_
-    source = image.astype(np.uint8) if is_bool else image
-    out = cv2.warpAffine(
+    source: NDArray[Any] = image.astype(np.uint8) if is_bool else image
+    out: NDArray[Any] = cv2.warpAffine(
         source,
         M,
         (size_px, size_px),
@@ -336,7 +337,10 @@ def pixel_ray_world(
         (N, 3) ray directions in the world (not normalised; camera z component 1).
     """
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-    return pixel_rays(uv[:, 0], uv[:, 1], intrinsics) @ np.asarray(T_world_camera, dtype=float)[:3, :3].T
+    return (
+        pixel_rays(uv[:, 0], uv[:, 1], intrinsics)
+        @ np.asarray(T_world_camera, dtype=float)[:3, :3].T
+    )
 
 
 def intersect_pixels_with_plane(

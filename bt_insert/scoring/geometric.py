@@ -172,6 +172,38 @@ def _image_foreground(image: NDArray[np.uint8]) -> BoolMap:
     return dark_mask if dark_mask[border].mean() < 0.5 else ~dark_mask
 
 
+def _band_px(params: SilhouetteParams, mm_per_px: float) -> int:
+    return max(1, round(params.dropout_band_mm / mm_per_px))
+
+
+def _classify_missing(classes: BoolMap, valid: BoolMap, band_px: int) -> BoolMap:
+    """Gives missing-depth pixels within ``band_px`` of valid ones their nearest neighbour's class.
+
+    Farther missing pixels stay False.
+    """
+    if valid.all() or not valid.any():
+        return classes
+    missing = (~valid).astype(np.uint8)
+    distance, labels = cv2.distanceTransformWithLabels(
+        missing, cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    # Label i is the i-th valid pixel in row-major order.
+    valid_classes = np.concatenate([[False], classes[valid]])
+    nearest = valid_classes[np.asarray(labels, np.int64)]
+    near_edge = (~valid) & (np.asarray(distance) <= band_px)
+    return np.asarray(np.where(near_edge, nearest, classes & valid))
+
+
+def _refine_with_image(region: BoolMap, image: NDArray[np.uint8]) -> BoolMap:
+    """Trims a depth- or mask-based region to the object in the image when they agree.
+
+    Depth edges lose pixels to dropouts, which widens openings; the colour image keeps
+    the edge. The trimmed region is used only when it keeps most of the region.
+    """
+    refined = region & _image_foreground(image)
+    return refined if refined.sum() >= 0.5 * region.sum() else region
+
+
 def _border_median(depth: NDArray[np.float32]) -> float | None:
     h, w = depth.shape
     band = max(1, min(h, w) // 10)
@@ -197,6 +229,7 @@ class SilhouetteParams:
         tip_span_mm: Peg material within this distance of the tip is its cross-section.
         close_mm: Gaps narrower than about twice this are bridged in outlines.
         min_feature_mm2: Internal features smaller than this are noise.
+        dropout_band_mm: Missing depth this close to valid depth is an edge dropout.
     """
 
     below_plate_mm: float = 1.0
@@ -204,6 +237,7 @@ class SilhouetteParams:
     tip_span_mm: float = 1.5
     close_mm: float = 0.6
     min_feature_mm2: float = 1.0
+    dropout_band_mm: float = 0.4
 
 
 def hole_maps(
@@ -221,20 +255,21 @@ def hole_maps(
     """
     depth = view.depth_mm
     plate = _border_median(depth) if depth is not None else None
+    blocked = None
+    if depth is not None and plate is not None:
+        valid = depth > 0
+        shallow = valid & (depth <= plate + params.solid_depth_mm)
+        # Missing depth deep in a slot is open space; next to valid pixels it is an edge
+        # dropout and belongs with its neighbours.
+        blocked = _classify_missing(shallow, valid, _band_px(params, mm_per_px))
     if view.mask is not None:
         opening = view.mask.astype(bool)
-    elif depth is not None and plate is not None:
-        opening = (depth <= 0) | (depth > plate + params.below_plate_mm)
+    elif blocked is not None:
+        opening = ~blocked | ((depth > 0) & (depth > plate + params.below_plate_mm))
     else:
         opening = _image_foreground(view.image)
-    return _outline_and_fill(
-        opening,
-        blocked=(depth > 0) & (depth <= plate + params.solid_depth_mm)
-        if depth is not None and plate is not None
-        else None,
-        params=params,
-        mm_per_px=mm_per_px,
-    )
+    opening = _refine_with_image(opening, view.image)
+    return _outline_and_fill(opening, blocked=blocked, params=params, mm_per_px=mm_per_px)
 
 
 def peg_maps(
@@ -254,17 +289,19 @@ def peg_maps(
     tip = None
     if depth is not None and np.any(depth > 0):
         tip = float(np.percentile(depth[depth > 0], 1.0))
-    near = (
-        (depth > 0) & (depth <= tip + params.tip_span_mm)
-        if depth is not None and tip is not None
-        else None
-    )
+    near = None
+    if depth is not None and tip is not None:
+        valid = depth > 0
+        near = _classify_missing(
+            valid & (depth <= tip + params.tip_span_mm), valid, _band_px(params, mm_per_px)
+        )
     if view.mask is not None:
         face = view.mask.astype(bool)
     elif near is not None:
         face = near
     else:
         face = _image_foreground(view.image)
+    face = _refine_with_image(face, view.image)
     # A recess is the opposite of a tongue: not-solid pixels inside the tip outline.
     recessed = ~near if near is not None else None
     return _outline_and_fill(face, blocked=recessed, params=params, mm_per_px=mm_per_px)

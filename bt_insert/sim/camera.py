@@ -26,13 +26,13 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import NDArray
 
-from bt_insert.cell import CameraIntrinsics, Clock, RGBDFrame, Robot
+from bt_insert.cell import CameraIntrinsics, CaptureRegion, Clock, RGBDFrame, Robot
 from bt_insert.errors import InputError
 from bt_insert.geometry import check_transform, look_at
 from bt_insert.sim.heightfield import HeightField
 from bt_insert.sim.noise import NoiseProfile
 from bt_insert.sim.peg import PegSpec, peg_heightfield
-from bt_insert.sim.renderer import Palette, RenderResult, render
+from bt_insert.sim.renderer import LABEL_NONE, Palette, RenderResult, render
 
 PEG_PALETTE = Palette(table=(0.06, 0.06, 0.07))
 """Peg materials: a metal shell in front of a dark background."""
@@ -120,17 +120,25 @@ class SimCamera:
         """Ground-truth labels of the last capture, None before the first one."""
         return None if self._last is None else self._last.labels
 
-    def capture(self) -> RGBDFrame:
+    def capture(self, region: CaptureRegion | None = None) -> RGBDFrame:
         """Renders the scene from ``robot.read_pose() @ T_tool_camera``.
+
+        Args:
+            region: When given, only the pixels covering it are rendered; the others are
+                black with no depth (label ``LABEL_NONE``).
 
         Returns:
             The frame, stamped with the clock's time.
         """
         T_world_camera = self._robot.read_pose() @ self._T_tool_camera
         stamp = self._clock.now()
-        self._last = render(
-            self._field, self._intrinsics, T_world_camera, noise=self._noise, rng=self._rng
-        )
+        box = None if region is None else region.pixel_box(self._intrinsics, T_world_camera)
+        if box is None:
+            self._last = render(
+                self._field, self._intrinsics, T_world_camera, noise=self._noise, rng=self._rng
+            )
+        else:
+            self._last = self._render_window(T_world_camera, box)
         return RGBDFrame(
             rgb=self._last.rgb,
             depth_mm=self._last.depth_mm,
@@ -138,6 +146,28 @@ class SimCamera:
             T_world_camera=T_world_camera,
             timestamp=stamp,
         )
+
+
+    def _render_window(
+        self, T_world_camera: NDArray[np.float64], box: tuple[int, int, int, int]
+    ) -> RenderResult:
+        # A window of the image is a pinhole camera of its own with a shifted principal point.
+        x0, y0, x1, y1 = box
+        full = self._intrinsics
+        window = CameraIntrinsics(
+            width=x1 - x0, height=y1 - y0, fx=full.fx, fy=full.fy, cx=full.cx - x0, cy=full.cy - y0
+        )
+        part = render(self._field, window, T_world_camera, noise=self._noise, rng=self._rng)
+        shape = (full.height, full.width)
+        rgb = np.zeros((*shape, 3), np.uint8)
+        depth = np.zeros(shape, np.uint16)
+        labels = np.full(shape, LABEL_NONE, np.int32)
+        normals = np.zeros((*shape, 3), np.float32)
+        rgb[y0:y1, x0:x1] = part.rgb
+        depth[y0:y1, x0:x1] = part.depth_mm
+        labels[y0:y1, x0:x1] = part.labels
+        normals[y0:y1, x0:x1] = part.normals
+        return RenderResult(rgb=rgb, depth_mm=depth, labels=labels, normals=normals)
 
 
 class PegCamera:

@@ -210,7 +210,9 @@ def build_sim_cell(config: Config, *, scene: Scene | None = None) -> Cell:
 
     # A channel of its own per cell, so cells built side by side never hear each other.
     channel = f"{config.cell.ft.channel}-{os.getpid()}-{next(_channel_numbers)}"
-    ft_config = config.cell.ft.model_copy(update={"interface": "virtual", "channel": channel})
+    ft_config = config.cell.ft.model_copy(
+        update={"interface": "virtual", "channel": channel, "rate_hz": sim.ft_rate_hz}
+    )
     device_bus = can.Bus(interface="virtual", channel=channel)
     closers: list[Callable[[], None]] = [device_bus.shutdown]
     try:

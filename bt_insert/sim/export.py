@@ -197,10 +197,10 @@ def render_scene_files(scene: str, seed: int, out: Path, noise: str = "none") ->
         InputError: If the scene, the noise name or the output folder is unusable.
     """
     profile = NoiseProfile.from_name(noise)
-    world = load_scene(scene, seed=seed)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: output path exists and is not a folder")
+    world = load_scene(scene, seed=seed)
     out.mkdir(parents=True, exist_ok=True)
     intrinsics = CameraIntrinsics.d435_1280x720()
     T_world_camera = overview_pose(world)

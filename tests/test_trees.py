@@ -1,0 +1,123 @@
+"""Whole-tree runs in lockstep time on the simulated cell."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from bt_insert.cli import main
+from bt_insert.config import Config
+from bt_insert.geometry import angle_difference
+from bt_insert.runner import EpisodeResult, Outcome, build_services, run_tree
+from bt_insert.scoring.factory import build_scorer
+from bt_insert.sim.cell import build_sim_cell
+from bt_insert.trees.insertion import create_root
+from bt_insert.trees import perception_only
+from episode_support import DemotingScorer, sim_config
+
+
+def _run(config: Config, out: Path, **demote: bool) -> tuple[EpisodeResult, object]:
+    cell = build_sim_cell(config)
+    context = build_services(config, cell)
+    if demote:
+        context.scorer = DemotingScorer(build_scorer(config.scoring), **demote)
+    return run_tree(create_root(config), context, out), cell
+
+
+def test_correct_hole_first_time_and_files(tmp_path: Path) -> None:
+    result, cell = _run(sim_config(), tmp_path)
+    assert result.outcome == Outcome.INSERTED, result.reason
+    assert len(result.attempts) == 1
+    names = result.ground_truth["hole_names"]
+    assert names[result.chosen_hole] == "hdmi"
+    assert result.ground_truth["inserted_hole"] == "hdmi"
+    # Rendered files hold every behaviour with its status; the log's last line is final.
+    svg = (tmp_path / "tree.svg").read_text()
+    text = (tmp_path / "tree.txt").read_text()
+    lines = (tmp_path / "ticks.jsonl").read_text().splitlines()
+    snaps = [json.loads(line) for line in lines]
+    last = snaps[-1]
+    for node in last["behaviours"].values():
+        assert node["name"] in svg and node["name"] in text
+        assert node["colour"] in (tmp_path / "tree.dot").read_text()
+    assert last["behaviours"][last["root"]]["status"] == "SUCCESS"
+    assert last["blackboard"]["data"]["/insert/inserted"] == "True"
+    assert (tmp_path / "tree.png").stat().st_size > 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["exit_code"] == 0 and summary["attempts"][0]["outcome"] == "inserted"
+
+
+def test_wrong_hole_ranked_first_leads_to_the_second_hole(tmp_path: Path) -> None:
+    config = sim_config(insertion__spiral__turns=3.0)
+    result, _ = _run(config, tmp_path, holes=True)
+    assert result.outcome == Outcome.INSERTED, result.reason
+    names = result.ground_truth["hole_names"]
+    first_holes = {a.hole_rank for a in result.attempts if a.outcome != "inserted"}
+    assert first_holes == {0}
+    assert result.attempts[-1].hole_rank == 1 and names[result.chosen_hole] == "hdmi"
+    assert len([a for a in result.attempts if a.hole_rank == 0]) == config.insertion.n_se2
+
+
+def test_wrong_first_yaw_leads_to_the_second_yaw(tmp_path: Path) -> None:
+    config = sim_config(insertion__spiral__turns=3.0)
+    result, _ = _run(config, tmp_path, rotations=True)
+    assert result.outcome == Outcome.INSERTED, result.reason
+    assert [(a.hole_rank, a.yaw_rank) for a in result.attempts] == [(0, 0), (0, 1)]
+    assert result.attempts[0].outcome in ("contact", "spiral")
+    truth = result.ground_truth["holes"][result.chosen_hole]["yaw_rad"]
+    assert abs(math.degrees(angle_difference(result.attempts[1].world_yaw, truth))) < 4.0
+
+
+def test_exhausting_n_id_fails_with_the_reason(tmp_path: Path) -> None:
+    config = sim_config(insertion__n_id=1, insertion__spiral__turns=2.0)
+    result, _ = _run(config, tmp_path, holes=True)
+    assert result.outcome == Outcome.NOT_INSERTED
+    assert len(result.attempts) == config.insertion.n_se2
+    assert result.reason.startswith("not inserted after 2 attempts")
+    assert "spiral" in result.reason or "contact" in result.reason
+    assert result.ground_truth["inserted_hole"] is None
+
+
+def test_force_overload_halts_within_a_cycle_and_exits_3(tmp_path: Path) -> None:
+    config = sim_config()
+    cell = build_sim_cell(config)
+    context = build_services(config, cell)
+    injected: list[float] = []
+
+    def inject(tick: int) -> None:
+        from bt_insert import blackboard
+
+        attempts = blackboard.read_value("attempts")
+        if not injected and attempts and blackboard.read_value("contact_height_mm") is None:
+            cell.ground_truth.inject_force(30.0, 1.0)
+            injected.append(cell.clock.now())
+
+    result = run_tree(create_root(config), context, tmp_path, on_tick=inject)
+    assert injected
+    assert result.outcome == Outcome.SAFETY_ABORT
+    assert result.outcome.value == 3
+    event = context.loop.safety_fault
+    assert event is not None and "force" in event.reason
+    sensor_period = 1.0 / config.sim.ft_rate_hz
+    assert event.time - injected[0] <= config.cell.cycle_time_s + sensor_period + 1e-9
+    assert "safety abort" in result.reason
+
+
+def test_perception_only_tree_dry_run(tmp_path: Path) -> None:
+    config = sim_config()
+    cell = build_sim_cell(config)
+    result = run_tree(perception_only.create_root(config), build_services(config, cell), tmp_path)
+    assert result.outcome == Outcome.NOT_INSERTED and result.reason == "dry run finished"
+    assert not result.attempts
+
+
+def test_cli_bad_config_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("insertion:\n  n_id: 0\n")
+    assert main(["run", "--config", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "bad.yaml: insertion.n_id" in capsys.readouterr().err
+    assert main(["run", "--scene", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert main(["run", "--render", "every", "x", "--out", str(tmp_path / "o")]) == 2
