@@ -90,9 +90,12 @@ def cmd_scene_render(args: argparse.Namespace) -> int:
 
 def cmd_scene_dataset(args: argparse.Namespace) -> int:
     """``bt-insert scene dataset``: a matching dataset rendered from the simulator."""
-    from bt_insert.eval.synthetic import generate_dataset
+    from bt_insert.eval.synthetic import CATEGORIES, generate_dataset
 
-    dataset = generate_dataset(Path(args.out), seed=args.seed, crop_px=args.size)
+    categories = args.category or CATEGORIES
+    dataset = generate_dataset(
+        Path(args.out), seed=args.seed, categories=categories, crop_px=args.size
+    )
     for category in dataset.categories:
         print(f"{category.name}: {len(category.pegs)} pegs, {len(category.holes)} holes")
     print(f"dataset: {dataset.root}")
@@ -106,7 +109,11 @@ def cmd_eval_matching(args: argparse.Namespace) -> int:
 
     scoring = load_config(args.config).scoring
     report, files = run_matching(
-        args.dataset, scorer=args.scorer, variant=args.variant, out_dir=Path(args.out), scoring=scoring
+        args.dataset,
+        scorer=args.scorer,
+        variant=args.variant,
+        out_dir=Path(args.out),
+        scoring=scoring,
     )
     print(report.format_table())
     for role, path in files.items():
@@ -171,29 +178,51 @@ def build_parser() -> argparse.ArgumentParser:
     scene_render.add_argument("--out", default="scene")
     scene_render.add_argument("--noise", choices=("none", "realistic"), default="none")
     scene_render.set_defaults(handler=cmd_scene_render)
-    scene_dataset = scene.add_parser("dataset", help="render a matching dataset (printed, puzzle, connectors)")
+    scene_dataset = scene.add_parser(
+        "dataset", help="render a matching dataset (printed, puzzle, connectors)"
+    )
     scene_dataset.add_argument("--out", required=True, help="dataset folder to write")
-    scene_dataset.add_argument("--seed", type=int, default=0, help="seed of lighting, view noise and poses")
-    scene_dataset.add_argument("--size", type=int, default=None, help="image size in pixels (default: views.crop_size_px)")
+    scene_dataset.add_argument(
+        "--seed", type=int, default=0, help="seed of lighting, view noise and poses"
+    )
+    scene_dataset.add_argument(
+        "--size", type=int, default=None, help="image size in pixels (default: views.crop_size_px)"
+    )
+    scene_dataset.add_argument(
+        "--category",
+        action="append",
+        default=None,
+        help="scene to render as a category (repeatable; default: printed, puzzle, connectors)",
+    )
     scene_dataset.set_defaults(handler=cmd_scene_dataset)
 
-    evaluate = commands.add_parser("eval", help="benchmarks").add_subparsers(dest="eval_command", required=True)
+    evaluate = commands.add_parser("eval", help="benchmarks").add_subparsers(
+        dest="eval_command", required=True
+    )
     matching = evaluate.add_parser("matching", help="peg-hole matching tables on a dataset folder")
     matching.add_argument("dataset")
     matching.add_argument("--scorer", choices=("default", "vlm", "remote"), default="default")
     matching.add_argument(
-        "--variant", choices=("two", "cross", "angled", "three", "name", "noprob", "feature"), default="two"
+        "--variant",
+        choices=("two", "cross", "angled", "three", "name", "noprob", "feature"),
+        default="two",
     )
-    matching.add_argument("--config", default=None, help="configuration YAML (scoring section: model, server)")
+    matching.add_argument(
+        "--config", default=None, help="configuration YAML (scoring section: model, server)"
+    )
     matching.add_argument("--out", default="eval-matching", help="output folder")
     matching.set_defaults(handler=cmd_eval_matching)
     e2e = evaluate.add_parser("e2e", help="end-to-end insertions on random placements")
     e2e.add_argument("--scene", default="nuc-backpanel")
     e2e.add_argument("--placements", type=int, default=12)
     e2e.add_argument("--seed", type=int, default=0)
-    e2e.add_argument("--peg", action="append", default=None, help="peg to hold (repeatable; default: all)")
+    e2e.add_argument(
+        "--peg", action="append", default=None, help="peg to hold (repeatable; default: all)"
+    )
     e2e.add_argument("--scorer", choices=("default", "vlm", "remote"), default="default")
-    e2e.add_argument("--workers", type=int, default=1, help="episodes run side by side in processes")
+    e2e.add_argument(
+        "--workers", type=int, default=1, help="episodes run side by side in processes"
+    )
     e2e.add_argument("--config", default=None, help="configuration YAML to start from")
     e2e.add_argument("--out", default="eval-e2e", help="output folder")
     e2e.set_defaults(handler=cmd_eval_e2e)

@@ -39,7 +39,7 @@ class DetectionConfig(Section):
     max_hole_area_mm2: float = Field(1500.0, gt=0)
     plane_distance_mm: float = Field(1.0, gt=0, description="RANSAC inlier distance")
     below_plane_mm: float = Field(
-        3.0, gt=0, description="Depth below the plate that marks a hole (4 sigma of D435 noise at 0.5 m)"
+        3.0, gt=0, description="Depth below the plate that marks a hole (4 sigma of noise at 0.5 m)"
     )
     ring_width_mm: float = Field(3.0, gt=0, description="Ring around a hole for the plate plane")
 
@@ -105,20 +105,27 @@ class GeometricConfig(Section):
     """The weight-free default scorer: peg cross-section fitted into the hole opening."""
 
     grid_mm: float = Field(0.2, gt=0, description="Cell size both cross views are resampled to")
-    yes_threshold: float = Field(0.75, gt=0, lt=1, description="Fit score where Yes and No are even")
+    yes_threshold: float = Field(
+        0.75, gt=0, lt=1, description="Fit score where Yes and No are even"
+    )
     temperature: float = Field(0.05, gt=0, description="Width of the fit-score logistic")
     peg_mirror: Literal["horizontal", "vertical", "none"] = Field(
         "none", description="Mirror left in peg views (camera views are un-mirrored already)"
     )
-    max_rotation_error_deg: float = Field(45.0, ge=0, description="Misalignment searched per yaw rotation")
-    collision_tolerance_mm: float = Field(0.3, ge=0, description="Peg overlap this thin is not a collision")
+    max_rotation_error_deg: float = Field(
+        45.0, ge=0, description="Misalignment searched per yaw rotation"
+    )
+    collision_tolerance_mm: float = Field(
+        0.3, ge=0, description="Peg overlap this thin is not a collision"
+    )
 
 
 class ScoringConfig(Section):
     """Peg-hole matching and yaw ranking."""
 
     scorer: Literal["default", "vlm", "remote", "feature", "name"] = Field(
-        "default", description="default = geometric (no weights); feature and name are paper baselines"
+        "default",
+        description="default = geometric (no weights); feature and name are paper baselines",
     )
     variant: Literal["two", "cross", "angled", "three"] = "two"
     geometric: GeometricConfig = GeometricConfig()

@@ -207,3 +207,14 @@ def test_figures_from_a_summary(tmp_path: Path) -> None:
     for path in (bars, causes):
         image = cv2.imread(str(path))
         assert image is not None and image.shape[1] > 300
+
+
+def test_an_episode_that_stops_on_an_error_is_recorded(tmp_path: Path) -> None:
+    from bt_insert.config import Config, with_overrides
+    from bt_insert.eval.e2e import EpisodeSpec, run_one
+
+    spec = EpisodeSpec(index=0, placement=0, seed=0, peg="vga")
+    summary = run_one(with_overrides(Config(), {"sim.peg": "vga"}), spec, tmp_path)
+    assert (summary.outcome, summary.success, summary.final_cause) == ("error", False, "error")
+    assert "InputError" in summary.reason and "'vga'" in summary.reason
+    assert summarise([summary])["failure_breakdown"]["after_retries"]["error"] == 1

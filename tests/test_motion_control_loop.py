@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import math
 from collections.abc import Iterator
 
@@ -269,7 +271,8 @@ def test_force_spike_aborts_within_one_cycle(loop: ControlLoop, cell: Cell, conf
     loop.step(1)
     assert handle.status is PrimitiveStatus.FAILED
     assert handle.safety
-    assert "25." in handle.reason and "safety.max_force_n 15.00 N" in handle.reason
+    match = re.search(r"force (\d+\.\d+) N above safety\.max_force_n 15\.00 N", handle.reason)
+    assert match is not None and float(match.group(1)) == pytest.approx(25.0, abs=0.1)
     fault = loop.safety_fault
     assert fault is not None and fault.primitive == "MoveTo"
     while loop.moving:
@@ -290,8 +293,9 @@ def test_stale_force_data_aborts_the_primitive(
     assert handle.status is PrimitiveStatus.FAILED
     assert handle.safety
     assert "stale" in handle.reason and "5 sensor periods" in handle.reason
-    # Five 1 ms sensor periods: the second 3.5 ms cycle without data.
-    assert cycles <= 3
+    # Stale once five sensor periods pass without data: the first cycle after that aborts.
+    stale_s = config.safety.stale_periods / config.sim.ft_rate_hz
+    assert cycles <= math.ceil(stale_s / config.cell.cycle_time_s) + 1
     while loop.moving:
         loop.step(1)
 

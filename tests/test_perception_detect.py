@@ -209,6 +209,15 @@ def test_sam_directory_must_exist(tmp_path: Path) -> None:
         SAMSegmenter(tmp_path)
 
 
+@pytest.mark.skipif(
+    importlib.util.find_spec("torchvision") is not None, reason="torchvision is installed"
+)
+def test_sam_without_torchvision_says_so(tmp_path: Path) -> None:
+    (tmp_path / "config.json").write_text("{}")
+    with pytest.raises(InputError, match="needs torchvision"):
+        SAMSegmenter(tmp_path)
+
+
 def test_build_segmenter_from_config(tmp_path: Path) -> None:
     assert isinstance(build_segmenter(DetectionConfig()), ClassicalSegmenter)
     with pytest.raises(ConfigError, match=r"detection\.weights"):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from bt_insert.cell import CameraIntrinsics, RGBDFrame
+from bt_insert.cell import CameraIntrinsics, CaptureRegion, RGBDFrame, VirtualClock
 from bt_insert.config import Config, DetectionConfig
 from bt_insert.geometry import (
     invert,
@@ -35,11 +35,14 @@ from bt_insert.perception.view_capture import (
     canonical_hole_view,
     crop_hole_view,
     cross_view_pose,
+    hole_view_region,
 )
 from bt_insert.perception.yaw import image_angle_of, min_area_rect_theta
+from bt_insert.sim.camera import SimCamera
 from bt_insert.sim.heightfield import LABEL_CLUTTER
 from bt_insert.sim.noise import NoiseProfile
 from bt_insert.sim.renderer import RayCastSettings, render
+from bt_insert.sim.robot import SimRobot
 from bt_insert.sim.scene import PlacedHole, Scene, load_scene
 
 SCENE_SEEDS = 5
@@ -238,3 +241,31 @@ def test_cross_view_of_a_detected_hole(placements: list[Placement]) -> None:
         canonical = canonical_hole_view(view)
         assert canonical.mask is not None
         assert modulo_90_error(min_area_rect_theta(canonical.mask), 0.0) < 1.5
+
+
+def test_sim_camera_overview_and_cross_view(placements: list[Placement]) -> None:
+    """The real capture path: the camera computes its pose from the robot and the hand-eye."""
+    scene = placements[0].scene
+    clock = VirtualClock()
+    centre = scene.plate.T_world_plate[:3, 3]
+    T_tool = tool_down_pose(centre[0] + 60.0, centre[1] - 20.0, 420.0, 0.5)
+    camera = SimCamera(
+        scene, SimRobot(0.0035, T_tool), CONFIG.cell.hand_eye, FULL, clock, "realistic", 3
+    )
+    frame = camera.capture(CaptureRegion(center_world=centre, radius_mm=100.0))
+    np.testing.assert_allclose(frame.T_world_camera, T_tool @ CONFIG.cell.hand_eye)
+    candidates = detect_holes(frame, ClassicalSegmenter(DETECTION), DETECTION)
+    check_placement(scene, frame, candidates, 2.0, 4.0)
+    hole = scene.hole("usb-c")
+    candidate = min(candidates, key=lambda c: float(np.linalg.norm(c.centroid_world[:2] - hole.xy)))
+    T_view = cross_view_pose(candidate, CONFIG, CONFIG.cell.hand_eye)
+    close_camera = SimCamera(
+        scene, SimRobot(0.0035, T_view), CONFIG.cell.hand_eye, FULL, clock, "realistic", 4
+    )
+    region = hole_view_region(candidate.centroid_world, CONFIG, candidate.size_mm)
+    view = crop_hole_view(
+        close_camera.capture(region), candidate.centroid_world, "cross", CONFIG, candidate.size_mm
+    )
+    assert view.mask is not None and view.mm_per_px is not None
+    assert view.mask.sum() * view.mm_per_px**2 == pytest.approx(candidate.area_mm2, rel=0.25)
+    assert modulo_90_error(min_area_rect_theta(view.mask), math.degrees(hole.yaw)) < 2.0

@@ -94,8 +94,8 @@ def test_crop_hole_view_scale_mask_and_canonical_view() -> None:
     size = CONFIG.views.crop_size_px
     assert view.image.shape == (size, size, 3) and view.depth_mm is not None
     span = 14.0 + 2 * CONFIG.views.crop_margin_mm
+    assert view.mm_per_px is not None and view.mask is not None
     assert view.mm_per_px == pytest.approx(span / size, rel=1e-6)
-    assert view.mask is not None
     assert view.mask.sum() * view.mm_per_px**2 == pytest.approx(14.0 * 4.5, rel=0.1)
     assert min_area_rect_theta(view.mask) == pytest.approx(math.degrees(0.3), abs=1.0)
     rows, cols = np.nonzero(view.mask)
@@ -175,5 +175,7 @@ def test_peg_view_camera_frames_agree_with_the_crop_centre() -> None:
     scene = load_scene("nuc-backpanel", randomize=False)
     camera = PegCamera(peg_for(scene.hole("hdmi").spec), VirtualClock())
     frame = camera.capture_cross()
-    tip = project_points(transform_points(invert(frame.T_world_camera), np.zeros(3)), frame.intrinsics)
+    tip = project_points(
+        transform_points(invert(frame.T_world_camera), np.zeros(3)), frame.intrinsics
+    )
     np.testing.assert_allclose(tip[0], [frame.intrinsics.cx, frame.intrinsics.cy], atol=1e-6)

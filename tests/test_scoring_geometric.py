@@ -11,7 +11,12 @@ from scoring_shapes import CONNECTORS, hole_view, pair, peg_view, rotated
 from bt_insert.config import ScoringConfig
 from bt_insert.errors import InputError
 from bt_insert.scoring.factory import build_scorer
-from bt_insert.scoring.geometric import GeometricScorer, central_component, fill_holes
+from bt_insert.scoring.geometric import (
+    GeometricScorer,
+    central_component,
+    classify_missing,
+    fill_holes,
+)
 from bt_insert.scoring.ranking import rank
 from bt_insert.views import View
 
@@ -124,6 +129,15 @@ def test_mask_with_interior_hole_gives_internal_structure(scorer: GeometricScore
     _, hole_sil = scorer.silhouettes(peg_view("dc"), with_mask)
     assert hole_sil.structured
     assert hole_sil.fill.sum() < 0.95 * hole_sil.outline.sum()
+
+
+def test_missing_depth_near_valid_depth_takes_the_neighbours_class() -> None:
+    classes = np.zeros((1, 12), bool)
+    classes[0, :4] = True
+    valid = np.ones((1, 12), bool)
+    valid[0, 4:10] = False  # a dropout band from the True side into the False side
+    result = classify_missing(classes, valid, band_px=2)
+    assert result[0].tolist() == [True] * 6 + [False] * 6
 
 
 def test_fill_holes_and_central_component() -> None:

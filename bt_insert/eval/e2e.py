@@ -15,7 +15,9 @@ attempts are attributed to one cause:
 * ``yaw``: the right hole at a wrong yaw;
 * ``spiral``: the right hole and yaw, but approach, contact or the spiral search failed;
 * ``safety``: a safety rule halted motion;
-* ``detection``: no attempt was made at all (no candidate hole survived perception).
+* ``detection``: no attempt was made at all (no candidate hole survived perception);
+* ``error``: the episode stopped on an error (a device or input fault); it is recorded
+  and the benchmark goes on.
 """
 
 from __future__ import annotations
@@ -34,11 +36,11 @@ from typing import Any
 from tqdm import tqdm
 
 from bt_insert.config import Config, with_overrides
-from bt_insert.errors import InputError
+from bt_insert.errors import BtInsertError, InputError, SafetyAbort
 from bt_insert.records import AttemptRecord
 from bt_insert.sim.scene import Scene, load_scene
 
-CAUSES = ("identification", "yaw", "spiral", "safety", "detection")
+CAUSES = ("identification", "yaw", "spiral", "safety", "detection", "error")
 YAW_TOLERANCE_DEG = 20.0
 """A yaw this close to a mating yaw counts as right: rotation hypotheses are 90 degrees apart."""
 HOLE_REACH_MARGIN_MM = 5.0
@@ -102,7 +104,7 @@ class EpisodeSummary:
         attempts: Every attempt, judged.
         first_cause: Cause of the first attempt's failure, None when it succeeded.
         final_cause: Cause of the episode's failure after the retries, None on success.
-        clock_s: Episode duration on the simulated clock.
+        clock_s: Episode duration on the simulated clock (0 when it stopped on an error).
         reason: Executive's one-line reason.
     """
 
@@ -301,7 +303,24 @@ def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
     from bt_insert.runner import run_episode
 
     wall0 = time.perf_counter()
-    result = run_episode(config, out_dir)
+    try:
+        result = run_episode(config, out_dir)
+    except BtInsertError as error:
+        cause = "safety" if isinstance(error, SafetyAbort) else "error"
+        return EpisodeSummary(
+            placement=spec.placement,
+            seed=spec.seed,
+            peg=spec.peg,
+            outcome="safety_abort" if cause == "safety" else "error",
+            success=False,
+            first_attempt=False,
+            attempts=[],
+            first_cause=cause,
+            final_cause=cause,
+            clock_s=0.0,
+            reason=f"{type(error).__name__}: {error}",
+            wall_s=time.perf_counter() - wall0,
+        )
     scene = load_scene(config.sim.scene, seed=config.sim.seed)
     grasp_yaw = math.radians(config.sim.peg_grasp_yaw_deg)
     verdicts = [judge_attempt(a, scene, spec.peg, grasp_yaw) for a in result.attempts]
@@ -366,6 +385,7 @@ def summarise(episodes: Sequence[EpisodeSummary]) -> dict[str, Any]:
     final_causes = Counter(e.final_cause for e in episodes if e.final_cause is not None)
     attempt_causes = Counter(a.cause for e in episodes for a in e.attempts if a.cause is not None)
     inserted = [e.clock_s for e in episodes if e.success]
+    timed = [e.clock_s for e in episodes if e.outcome != "error"]
     return {
         "n_episodes": n,
         "first_attempt_success": first,
@@ -379,7 +399,7 @@ def summarise(episodes: Sequence[EpisodeSummary]) -> dict[str, Any]:
             "failed_attempts": {c: attempt_causes[c] for c in CAUSES},
         },
         "mean_attempts": round(sum(len(e.attempts) for e in episodes) / n, 3) if n else 0.0,
-        "mean_sim_time_s": round(sum(e.clock_s for e in episodes) / n, 3) if n else 0.0,
+        "mean_sim_time_s": round(sum(timed) / len(timed), 3) if timed else 0.0,
         "mean_sim_time_inserted_s": round(sum(inserted) / len(inserted), 3) if inserted else None,
     }
 

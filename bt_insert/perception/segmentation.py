@@ -16,7 +16,7 @@ Learned segmenters return every object they see; :func:`detect_holes
 
 from __future__ import annotations
 
-import logging
+import importlib.util
 import os
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -31,8 +31,6 @@ from bt_insert.errors import ConfigError, InputError
 from bt_insert.perception.backprojection import pixel_rays
 from bt_insert.perception.masks import close_mask, dilate_mask, fill_holes, remove_specks
 from bt_insert.perception.planes import Plane, fit_plane
-
-logger = logging.getLogger(__name__)
 
 Mask = NDArray[np.bool_]
 
@@ -76,7 +74,7 @@ class ClassicalSegmenter:
         self,
         config: DetectionConfig,
         max_planes: int = 4,
-        sample_stride: int = 4,
+        sample_stride: int = 8,
         min_plane_fraction: float = 0.01,
         min_ring_support: float = 0.6,
         merge_gap_mm: float = 1.0,
@@ -275,7 +273,8 @@ class SAMSegmenter:
         device: Torch device.
 
     Raises:
-        InputError: If the directory does not exist or does not load.
+        InputError: If the directory does not exist or does not load, or torchvision
+            (needed by the pipeline's post-processing) is missing.
     """
 
     def __init__(self, model_dir: Path, points_per_batch: int = 64, device: str = "cpu") -> None:
@@ -284,6 +283,12 @@ class SAMSegmenter:
             raise InputError(f"SAM: model directory not found: {directory}")
         if not (directory / "config.json").is_file():
             raise InputError(f"SAM: cannot load a model from {directory}: no config.json in it")
+        # transformers' mask generation post-processing (box NMS) runs on torchvision.
+        if importlib.util.find_spec("torchvision") is None:
+            raise InputError(
+                "SAM: transformers' mask-generation pipeline needs torchvision: "
+                "pip install torchvision (the build matching the installed torch)"
+            )
         from transformers import pipeline
 
         try:

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from bt_insert.cell import CameraIntrinsics, RGBDFrame
+from bt_insert.cell import CameraIntrinsics, CaptureRegion, RGBDFrame
 from bt_insert.config import Config, DetectionConfig
 from bt_insert.errors import InputError
 from bt_insert.geometry import invert, look_at, transform_points
@@ -124,6 +124,27 @@ def angled_view_pose(
         views.angled_azimuth_deg,
     )
     return T_world_camera @ invert(T_tool_camera)
+
+
+def hole_view_region(
+    candidate_world_xyz: FloatArray, config: Config, hole_size_mm: float
+) -> CaptureRegion:
+    """The part of the scene a hole view needs, as a capture hint for the camera.
+
+    Args:
+        candidate_world_xyz: (3,) hole centre in the world.
+        config: Full configuration (``views.crop_margin_mm``).
+        hole_size_mm: Largest extent of the opening.
+
+    Returns:
+        A sphere around the hole that covers the whole square crop of
+        :func:`crop_hole_view`.
+    """
+    half_span = hole_size_mm / 2.0 + config.views.crop_margin_mm
+    return CaptureRegion(
+        center_world=np.asarray(candidate_world_xyz, dtype=float),
+        radius_mm=half_span * math.sqrt(2.0),
+    )
 
 
 def crop_intrinsics(

@@ -8,10 +8,18 @@ Both cross views are turned into two maps at an absolute scale (millimetres per 
   (a recess that takes the hole's tongue is not solid). A keyed pair only matches when these
   agree, which tells a USB-A plug from the same plug turned over.
 
-The peg's cross view is taken from below the tip, so it is the mirror image of the mating
-hole seen from above; the peg maps are un-mirrored first. The peg maps are then rotated and
-shifted over the hole maps, and the best soft intersection-over-union becomes Yes or No
-with a logistic probability. Only the views are used: no names, no scene knowledge.
+The peg camera looks up at the tip, so its raw image is the mirror image of the mating
+hole seen from above. Perception's peg views (``peg_views_from_camera``) are already
+mirrored back; ``peg_mirror`` un-mirrors views that are not (files shot from below). The
+peg maps are then rotated and shifted over the hole maps, and the best soft
+intersection-over-union, reduced by any collision of peg material with hole material,
+becomes Yes or No with a logistic probability. Only the views are used: no names, no
+scene knowledge.
+
+Regions come from the view's mask, else its depth, else its colour image; depth and mask
+regions are trimmed to the colour image's object when the two agree, because depth
+dropouts along edges widen openings. Missing depth next to valid depth takes its
+neighbours' class; missing depth far from any is open space in a hole and recess in a peg.
 """
 
 from __future__ import annotations
@@ -176,10 +184,16 @@ def _band_px(params: SilhouetteParams, mm_per_px: float) -> int:
     return max(1, round(params.dropout_band_mm / mm_per_px))
 
 
-def _classify_missing(classes: BoolMap, valid: BoolMap, band_px: int) -> BoolMap:
-    """Gives missing-depth pixels within ``band_px`` of valid ones their nearest neighbour's class.
+def classify_missing(classes: BoolMap, valid: BoolMap, band_px: int) -> BoolMap:
+    """Gives missing-depth pixels near valid ones the class of their nearest valid pixel.
 
-    Farther missing pixels stay False.
+    Args:
+        classes: (H, W) per-pixel class, meaningful where ``valid``.
+        valid: Pixels with depth.
+        band_px: Largest distance to a valid pixel for a missing pixel to be classified.
+
+    Returns:
+        The classes; missing pixels farther than ``band_px`` are False.
     """
     if valid.all() or not valid.any():
         return classes
@@ -255,17 +269,18 @@ def hole_maps(
     """
     depth = view.depth_mm
     plate = _border_median(depth) if depth is not None else None
-    blocked = None
+    blocked = below_plate = None
     if depth is not None and plate is not None:
         valid = depth > 0
         shallow = valid & (depth <= plate + params.solid_depth_mm)
         # Missing depth deep in a slot is open space; next to valid pixels it is an edge
         # dropout and belongs with its neighbours.
-        blocked = _classify_missing(shallow, valid, _band_px(params, mm_per_px))
+        blocked = classify_missing(shallow, valid, _band_px(params, mm_per_px))
+        below_plate = valid & (depth > plate + params.below_plate_mm)
     if view.mask is not None:
         opening = view.mask.astype(bool)
-    elif blocked is not None:
-        opening = ~blocked | ((depth > 0) & (depth > plate + params.below_plate_mm))
+    elif blocked is not None and below_plate is not None:
+        opening = ~blocked | below_plate
     else:
         opening = _image_foreground(view.image)
     opening = _refine_with_image(opening, view.image)
@@ -292,7 +307,7 @@ def peg_maps(
     near = None
     if depth is not None and tip is not None:
         valid = depth > 0
-        near = _classify_missing(
+        near = classify_missing(
             valid & (depth <= tip + params.tip_span_mm), valid, _band_px(params, mm_per_px)
         )
     if view.mask is not None:
