@@ -353,6 +353,19 @@ class Camera(Protocol):
         ...
 
 
+@runtime_checkable
+class PegViewCamera(Protocol):
+    """A camera that views the held peg's tip from below (a peg camera)."""
+
+    def capture_cross(self) -> RGBDFrame:
+        """Looks straight up at the tip."""
+        ...
+
+    def capture_angled(self, angle_deg: float = 30.0) -> RGBDFrame:
+        """Looks up at the tip from ``angle_deg`` off the peg axis."""
+        ...
+
+
 @dataclass
 class Cell:
     """The robot cell as the executive sees it.
@@ -376,7 +389,7 @@ class Cell:
     ft_sensor: ForceTorqueSensor
     clock: Clock
     T_tool_camera: NDArray[np.float64]
-    peg_camera: Camera | None = None
+    peg_camera: PegViewCamera | None = None
     advance: Callable[[float], None] | None = None
     ground_truth: Any = None
     closers: list[Callable[[], None]] = field(default_factory=list)

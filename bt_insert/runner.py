@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import py_trees
 from py_trees.common import Status
@@ -218,14 +218,14 @@ def run_tree(
         context.worker.close()
         loop.close()
         cell.close()
-    log.record(tree, force=True)
+    log.write(tree, force=True)
     log.close()
     final = snapshot(
         root, tick=tree.count, time_s=cell.clock.now(), visited=[], blackboard=None
     )
     for role, path in render_snapshot(final, out_dir, stem="tree").items():
         files[f"tree_{role}"] = path
-    attempts: list[AttemptRecord] = list(blackboard.read_value("attempts") or [])
+    attempts = list(cast(list[AttemptRecord], blackboard.read_value("attempts") or []))
     inserted = bool(blackboard.read_value("inserted"))
     if root.status == Status.SUCCESS and inserted:
         outcome, reason = Outcome.INSERTED, "peg inserted"

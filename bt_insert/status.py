@@ -166,11 +166,19 @@ class TickLog:
         storage = py_trees.blackboard.Blackboard.storage
         return {key: storage[key] for key in self._keys if key in storage}
 
-    def record(self, tree: py_trees.trees.BehaviourTree, force: bool = False) -> bool:
-        """Logs the tree if any status, feedback or blackboard value changed.
+    def record(self, tree: py_trees.trees.BehaviourTree) -> None:
+        """Post-tick handler: logs the tree if any status, feedback or blackboard value changed.
 
         Args:
             tree: The ticking tree.
+        """
+        self.write(tree, force=False)
+
+    def write(self, tree: py_trees.trees.BehaviourTree, force: bool) -> bool:
+        """Logs the tree.
+
+        Args:
+            tree: The tree.
             force: Log even when nothing changed (used for the final line).
 
         Returns:

@@ -2,6 +2,12 @@
 
 Perception produces hole views from the wrist camera; peg views come from a peg camera
 or from image files. Scorers only see these types, so they never depend on perception.
+
+Handedness: every view is shown as seen from above the workpiece. A peg camera looks up
+at the tip, so :func:`bt_insert.perception.view_capture.peg_views_from_camera` flips its
+images left-right; a peg view and its mating hole's view are then congruent up to a
+rotation. Peg image files shot from below need ``scoring.geometric.peg_mirror:
+horizontal``.
 """
 
 from __future__ import annotations

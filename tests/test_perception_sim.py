@@ -32,6 +32,7 @@ from bt_insert.perception.backprojection import project_points
 from bt_insert.perception.localisation import HoleCandidate, detect_holes
 from bt_insert.perception.segmentation import ClassicalSegmenter
 from bt_insert.perception.view_capture import (
+    angled_view_pose,
     canonical_hole_view,
     crop_hole_view,
     cross_view_pose,
@@ -241,6 +242,13 @@ def test_cross_view_of_a_detected_hole(placements: list[Placement]) -> None:
         canonical = canonical_hole_view(view)
         assert canonical.mask is not None
         assert modulo_90_error(min_area_rect_theta(canonical.mask), 0.0) < 1.5
+    T_angled = angled_view_pose(candidate, CONFIG, T_tool_camera) @ T_tool_camera
+    frame = frame_of(scene, T_angled, 2, intr=close_up)
+    angled = crop_hole_view(frame, candidate.centroid_world, "angled", CONFIG, candidate.size_mm)
+    assert angled.mm_per_px is None and angled.mask is not None
+    rows, cols = np.nonzero(angled.mask)
+    centre = (CONFIG.views.crop_size_px - 1) / 2.0
+    assert np.hypot(cols.mean() - centre, rows.mean() - centre) < 0.1 * CONFIG.views.crop_size_px
 
 
 def test_sim_camera_overview_and_cross_view(placements: list[Placement]) -> None:

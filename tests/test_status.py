@@ -34,7 +34,7 @@ def _run(tmp_path: Path) -> tuple[py_trees.trees.BehaviourTree, TickLog]:
     while tree.root.status != py_trees.common.Status.FAILURE:
         tree.tick()
         storage.set("/insert/contact_height_mm", 1.0 if tree.count < 3 else 2.0)
-    log.record(tree, force=True)
+    log.write(tree, force=True)
     log.close()
     return tree, log
 
@@ -97,6 +97,6 @@ def test_unchanged_ticks_are_not_logged(tmp_path: Path) -> None:
     assert log.lines == 1
     py_trees.blackboard.Blackboard.set("/insert/inserted", True)
     log2 = TickLog(tmp_path / "t2.jsonl", lambda: 0.0, ["/insert/inserted"])
-    assert log2.record(tree) and not log2.record(tree)
+    assert log2.write(tree, force=False) and not log2.write(tree, force=False)
     py_trees.blackboard.Blackboard.set("/insert/inserted", False)
-    assert log2.record(tree)
+    assert log2.write(tree, force=False)

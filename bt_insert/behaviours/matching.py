@@ -124,20 +124,21 @@ class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
         peg, scorer = self.board.peg_views, self.context.scorer
         count = self.context.config.insertion.n_se2
 
+        cross = views.cross
+        mask, pose, intrinsics = cross.mask, cross.T_world_camera, cross.intrinsics
+        if mask is None or pose is None or intrinsics is None:
+            raise InputError("the cross view lacks a mask or camera pose for yaw estimation")
+        plane_z = float(candidate.centroid_world[2])
+
         def job() -> list[YawHypothesis]:
-            cross = views.cross
-            if cross.mask is None or cross.T_world_camera is None or cross.intrinsics is None:
-                raise InputError("the cross view lacks a mask or camera pose for yaw estimation")
-            theta = min_area_rect_theta(cross.mask)
+            theta = min_area_rect_theta(mask)
             canonical = canonical_hole_view(cross, theta)
             rotations = [ViewPair(view, views.angled) for view in four_rotations(canonical)]
             answers = list(scorer.score_rotations(peg, rotations))
-            center = _mask_centre(cross.mask)
+            center = _mask_centre(mask)
 
             def to_world(angle_deg: float) -> float:
-                return image_angle_to_world_yaw(
-                    angle_deg, cross.T_world_camera, center, cross.intrinsics, float(candidate.centroid_world[2])
-                )
+                return image_angle_to_world_yaw(angle_deg, pose, center, intrinsics, plane_z)
 
             return hypotheses_from_ranking(theta, answers, rank(answers), to_world, count)
 

@@ -11,10 +11,9 @@ from py_trees.common import Status
 
 from bt_insert import blackboard
 from bt_insert.behaviours.base import MotionBehaviour, WorkerBehaviour
-from bt_insert.cell import CaptureRegion
 from bt_insert.errors import InputError
 from bt_insert.geometry import compose, invert, look_at
-from bt_insert.views import View, ViewPair
+from bt_insert.views import View, ViewKind, ViewPair
 from bt_insert.worker import CancelToken
 
 
@@ -83,7 +82,7 @@ class DetectHoles(WorkerBehaviour[tuple[Any, list[Any]]]):
 @dataclass(frozen=True)
 class _ViewStep:
     candidate: int
-    kind: str
+    kind: ViewKind
     pose: np.ndarray
 
 
@@ -141,14 +140,12 @@ class CaptureViews(MotionBehaviour):
         return Status.RUNNING
 
     def _start_capture(self, step: _ViewStep) -> Any:
-        from bt_insert.perception.view_capture import crop_hole_view
+        from bt_insert.perception.view_capture import crop_hole_view, hole_view_region
 
         camera, config = self.context.cell.camera, self.context.config
         candidate = self.board.candidates[step.candidate]
 
-        span = candidate.size_mm + 2.0 * config.views.crop_margin_mm
-        # Half the crop's diagonal, so the whole square crop lies inside the rendered region.
-        region = CaptureRegion(candidate.centroid_world, 0.75 * span)
+        region = hole_view_region(candidate.centroid_world, config, candidate.size_mm)
 
         def job() -> View:
             frame = camera.capture(region)

@@ -13,13 +13,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from bt_insert.cell import CameraIntrinsics, CaptureRegion, RGBDFrame
+from bt_insert.cell import CameraIntrinsics, CaptureRegion, PegViewCamera, RGBDFrame
 from bt_insert.config import Config, DetectionConfig
 from bt_insert.errors import InputError
 from bt_insert.geometry import invert, look_at, transform_points
@@ -34,18 +34,6 @@ FloatArray = NDArray[np.float64]
 _CANONICAL_ZOOM = math.sqrt(2.0)
 _PEG_BAND_MM = 10.0
 """Depth behind the nearest surface that still belongs to the peg in a peg view."""
-
-
-class PegViewCamera(Protocol):
-    """A camera that views the held peg's tip from below."""
-
-    def capture_cross(self) -> RGBDFrame:
-        """Looks straight up at the tip."""
-        ...
-
-    def capture_angled(self, angle_deg: float = 30.0) -> RGBDFrame:
-        """Looks up at the tip from ``angle_deg`` off the peg axis."""
-        ...
 
 
 def cross_view_camera_pose(target_world: FloatArray, distance_mm: float) -> FloatArray:

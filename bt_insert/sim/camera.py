@@ -230,8 +230,11 @@ class PegCamera:
         """Ground-truth labels of the last capture (``LABEL_PEG`` on the peg)."""
         return None if self._last is None else self._last.labels
 
-    def capture(self) -> RGBDFrame:
+    def capture(self, region: CaptureRegion | None = None) -> RGBDFrame:
         """The cross-sectional view, so the peg camera can stand in for any camera.
+
+        Args:
+            region: Ignored: the peg view is small and always centred on the tip.
 
         Returns:
             See :meth:`capture_cross`.
