@@ -44,9 +44,16 @@ KEYS: dict[str, KeySpec] = {
     spec.name: spec
     for spec in (
         KeySpec("overview", "RGBDFrame", ("DetectHoles",), "Overview capture used for detection"),
-        KeySpec("candidates", "list[HoleCandidate]", ("DetectHoles",), "Detected holes, detection order"),
+        KeySpec(
+            "candidates", "list[HoleCandidate]", ("DetectHoles",), "Detected holes, detection order"
+        ),
         KeySpec("peg_views", "ViewPair", ("CaptureViews",), "Cross-sectional and angled peg views"),
-        KeySpec("hole_views", "list[ViewPair]", ("CaptureViews",), "Per candidate: cross and angled views"),
+        KeySpec(
+            "hole_views",
+            "list[ViewPair]",
+            ("CaptureViews",),
+            "Per candidate: cross and angled views",
+        ),
         KeySpec("hole_answers", "list[Answer]", ("RankHoles",), "Scorer answer per candidate"),
         KeySpec("hole_ranking", "list[int]", ("RankHoles",), "Candidate indices, best first"),
         KeySpec(

@@ -116,7 +116,7 @@ class Wrench:
 
     @property
     def pressing_force(self) -> float:
-        """Force pressing the tool onto the workpiece along the tool axis, in N (>= 0 in contact)."""
+        """Force pressing the tool onto the workpiece along its axis, N (>= 0 in contact)."""
         return float(-self.force[2])
 
     @property
@@ -198,12 +198,16 @@ class CameraIntrinsics:
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
-            raise InputError(f"camera intrinsics: image size must be positive, got {self.width}x{self.height}")
+            raise InputError(
+                f"camera intrinsics: image size must be positive, got {self.width}x{self.height}"
+            )
         if not (self.fx > 0 and self.fy > 0):
-            raise InputError(f"camera intrinsics: focal lengths must be positive, got fx={self.fx} fy={self.fy}")
+            raise InputError(
+                f"camera intrinsics: focal lengths must be positive, got fx={self.fx} fy={self.fy}"
+            )
 
     @property
-    def K(self) -> NDArray[np.float64]:
+    def K(self) -> NDArray[np.float64]:  # noqa: N802 - the camera matrix is K everywhere
         """3x3 camera matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 

@@ -140,7 +140,9 @@ class SpiralConfig(Section):
     turns: float = Field(10.0, gt=0)
     tangential_speed_mm_s: float = Field(4.0, gt=0)
     pause_drop_mm: float = Field(
-        0.2, gt=0, description="Drop below the contact height that pauses the spiral (peg falling in)"
+        0.2,
+        gt=0,
+        description="Drop below the contact height that pauses the spiral (peg falling in)",
     )
     stuck_timeout_s: float = Field(
         1.0, gt=0, description="Paused this long without sinking further fails"
@@ -152,19 +154,29 @@ class InsertionConfig(Section):
 
     n_id: int = Field(2, ge=1, description="Holes tried, best first")
     n_se2: int = Field(2, ge=1, le=4, description="Yaw hypotheses tried per hole")
-    approach_height_mm: float = Field(3.0, gt=0, description="Height above the hole for the approach")
+    approach_height_mm: float = Field(
+        3.0, gt=0, description="Height above the hole for the approach"
+    )
     contact_force_n: float = Field(1.0, gt=0)
     approach_speed_mm_s: float = Field(2.0, gt=0, description="Descent speed before contact")
-    contact_search_depth_mm: float = Field(8.0, gt=0, description="Descent below the approach with no contact fails")
-    insertion_depth_mm: float = Field(2.0, gt=0, description="Drop below the contact height that means inserted")
+    contact_search_depth_mm: float = Field(
+        8.0, gt=0, description="Descent below the approach with no contact fails"
+    )
+    insertion_depth_mm: float = Field(
+        2.0, gt=0, description="Drop below the contact height that means inserted"
+    )
     contact_force_tolerance_n: float = Field(
         0.2, gt=0, description="Band around contact_force_n that counts as settled"
     )
-    contact_settle_s: float = Field(0.1, gt=0, description="Time in the band before contact succeeds")
+    contact_settle_s: float = Field(
+        0.1, gt=0, description="Time in the band before contact succeeds"
+    )
     contact_settle_timeout_s: float = Field(
         2.0, gt=0, description="Contact that does not settle this long fails"
     )
-    retract_height_mm: float = Field(40.0, gt=0, description="Retract to this height above the hole")
+    retract_height_mm: float = Field(
+        40.0, gt=0, description="Retract to this height above the hole"
+    )
     spiral: SpiralConfig = SpiralConfig()
 
 
@@ -374,10 +386,16 @@ class SimConfig(Section):
     peg_grasp_offset_mm: tuple[float, float] = (0.0, 0.0)
     peg_grasp_yaw_deg: float = 0.0
     lateral_stiffness_n_per_mm: float = Field(5.0, gt=0, description="Wrist compliance in x and y")
-    yaw_stiffness_nm_per_rad: float = Field(0.5, gt=0, description="Wrist compliance about the tool axis")
-    capture_yaw_deg: float = Field(5.0, ge=0, description="Largest yaw error the compliance corrects")
+    yaw_stiffness_nm_per_rad: float = Field(
+        0.5, gt=0, description="Wrist compliance about the tool axis"
+    )
+    capture_yaw_deg: float = Field(
+        5.0, ge=0, description="Largest yaw error the compliance corrects"
+    )
     robot_max_step_mm: float = Field(10.0, gt=0, description="Largest setpoint jump per cycle")
-    record_trajectory: int = Field(0, ge=0, description="Applied setpoints kept for tests (0 = none)")
+    record_trajectory: int = Field(
+        0, ge=0, description="Applied setpoints kept for tests (0 = none)"
+    )
     ft_rate_hz: int = Field(
         333,
         description=(

@@ -60,7 +60,9 @@ def rot_z(angle: float) -> FloatArray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def make_transform(rotation: ArrayLike | None = None, translation: ArrayLike | None = None) -> FloatArray:
+def make_transform(
+    rotation: ArrayLike | None = None, translation: ArrayLike | None = None
+) -> FloatArray:
     """Builds a 4x4 homogeneous transform.
 
     Args:
@@ -348,7 +350,9 @@ def rotation_from_vector(rotvec: ArrayLike) -> FloatArray:
     if angle < 1e-8:
         # Second-order Taylor terms keep the result orthonormal to ~1e-16 near zero.
         return np.eye(3) + K + 0.5 * (K @ K)
-    return np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / angle**2) * (K @ K)
+    return (
+        np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / angle**2) * (K @ K)
+    )
 
 
 def rotation_vector(R: ArrayLike) -> FloatArray:

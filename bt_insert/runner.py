@@ -54,7 +54,9 @@ class PhaseTimer:
             if node.status == previous:
                 continue
             self._last[node.name] = node.status
-            if node.status == Status.RUNNING or (previous == Status.INVALID and node.status != Status.INVALID):
+            if node.status == Status.RUNNING or (
+                previous == Status.INVALID and node.status != Status.INVALID
+            ):
                 self.started.setdefault(node.name, (self.clock_now(), time.perf_counter()))
             if node.status in (Status.SUCCESS, Status.FAILURE) and node.name in self.started:
                 clock0, wall0 = self.started.pop(node.name)
@@ -196,12 +198,17 @@ def run_tree(
         tree.setup(context=context)
         loop.start()
         cycles = config.cycles_per_tick
-        while root.status not in (Status.SUCCESS, Status.FAILURE) and tree.count < config.tree.max_ticks:
+        while (
+            root.status not in (Status.SUCCESS, Status.FAILURE)
+            and tree.count < config.tree.max_ticks
+        ):
             tree.tick()
             if on_tick is not None:
                 on_tick(tree.count)
             if render_every and tree.count % render_every == 0:
-                render_snapshot(log.last or {}, out_dir / "snapshots", stem=f"tick_{tree.count:06d}")
+                render_snapshot(
+                    log.last or {}, out_dir / "snapshots", stem=f"tick_{tree.count:06d}"
+                )
             if root.status in (Status.SUCCESS, Status.FAILURE):
                 break
             if cell.lockstep:
@@ -220,9 +227,7 @@ def run_tree(
         cell.close()
     log.write(tree, force=True)
     log.close()
-    final = snapshot(
-        root, tick=tree.count, time_s=cell.clock.now(), visited=[], blackboard=None
-    )
+    final = snapshot(root, tick=tree.count, time_s=cell.clock.now(), visited=[], blackboard=None)
     for role, path in render_snapshot(final, out_dir, stem="tree").items():
         files[f"tree_{role}"] = path
     attempts = list(cast(list[AttemptRecord], blackboard.read_value("attempts") or []))
@@ -317,7 +322,10 @@ def format_summary(result: EpisodeResult) -> str:
         )
     if result.chosen_hole is not None:
         lines.append(f"chosen hole: {result.chosen_hole}")
-    lines.append(f"time: {result.clock_s:.2f} s on the cell clock, {result.wall_s:.2f} s wall, {result.ticks} ticks")
+    lines.append(
+        f"time: {result.clock_s:.2f} s on the cell clock, {result.wall_s:.2f} s wall, "
+        f"{result.ticks} ticks"
+    )
     for role in ("tree_svg", "tree_png", "tree_txt", "log", "summary"):
         if role in result.files:
             lines.append(f"{role.replace('_', '.')}: {result.files[role]}")

@@ -279,7 +279,12 @@ def _dot_label(node: Mapping[str, Any]) -> str:
     return label.replace('"', "'")
 
 
-_SHAPES = {"Selector": "octagon", "Sequence": "box", "Parallel": "parallelogram", "Decorator": "ellipse"}
+_SHAPES = {
+    "Selector": "octagon",
+    "Sequence": "box",
+    "Parallel": "parallelogram",
+    "Decorator": "ellipse",
+}
 
 
 def dot_graph(snap: Mapping[str, Any]) -> pydot.Dot:

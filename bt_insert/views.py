@@ -51,10 +51,14 @@ class View:
 
     def __post_init__(self) -> None:
         if self.image.ndim != 3 or self.image.shape[2] != 3 or self.image.dtype != np.uint8:
-            raise InputError(f"View: image must be (H, W, 3) uint8, got {self.image.shape} {self.image.dtype}")
+            raise InputError(
+                f"View: image must be (H, W, 3) uint8, got {self.image.shape} {self.image.dtype}"
+            )
         for name, extra in (("depth_mm", self.depth_mm), ("mask", self.mask)):
             if extra is not None and extra.shape != self.image.shape[:2]:
-                raise InputError(f"View: {name} shape {extra.shape} differs from image {self.image.shape[:2]}")
+                raise InputError(
+                    f"View: {name} shape {extra.shape} differs from image {self.image.shape[:2]}"
+                )
         if self.mm_per_px is not None and not self.mm_per_px > 0:
             raise InputError(f"View: mm_per_px must be positive, got {self.mm_per_px}")
 

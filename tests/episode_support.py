@@ -37,7 +37,10 @@ def start_context(config: Config) -> Context:
 
 
 def tick_until_done(
-    root: py_trees.behaviour.Behaviour, context: Context, max_ticks: int = 20_000, setup: bool = True
+    root: py_trees.behaviour.Behaviour,
+    context: Context,
+    max_ticks: int = 20_000,
+    setup: bool = True,
 ) -> py_trees.trees.BehaviourTree:
     """Ticks ``root`` in lockstep until it succeeds or fails."""
     tree = py_trees.trees.BehaviourTree(root)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterator
 from typing import Any
@@ -9,6 +10,7 @@ from typing import Any
 import numpy as np
 import py_trees
 import pytest
+from episode_support import hole_index_of, sim_config, start_context, tick_until_done
 from py_trees.common import Status
 
 from bt_insert import blackboard
@@ -20,9 +22,15 @@ from bt_insert.behaviours.perception import CaptureViews, DetectHoles, MoveToOve
 from bt_insert.behaviours.safety import ForceGuard
 from bt_insert.geometry import angle_difference
 from bt_insert.trees.insertion import create_perceive
-from episode_support import hole_index_of, sim_config, start_context, tick_until_done
 
-PERCEPTION_KEYS = ("overview", "candidates", "peg_views", "hole_views", "hole_answers", "hole_ranking")
+PERCEPTION_KEYS = (
+    "overview",
+    "candidates",
+    "peg_views",
+    "hole_views",
+    "hole_answers",
+    "hole_ranking",
+)
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +97,7 @@ def test_preempted_motion_brakes_to_rest_without_a_jump(context: Context) -> Non
     assert not context.loop.moving
     cycle_mm = context.config.motion.max_velocity_mm_s * context.loop.cycle_time
     assert max(steps) <= cycle_mm * 1.01
-    assert all(b <= a + 1e-6 for a, b in zip(steps[5:], steps[6:], strict=False))
+    assert all(b <= a + 1e-6 for a, b in itertools.pairwise(steps[5:]))
 
 
 def test_detect_holes_finds_every_hole_and_fails_over_an_empty_table() -> None:
@@ -116,7 +124,9 @@ def test_detect_holes_finds_every_hole_and_fails_over_an_empty_table() -> None:
         empty.cell.close()
 
 
-def test_perception_ranks_the_mating_hole_first(perceived: dict[str, Any], context: Context) -> None:
+def test_perception_ranks_the_mating_hole_first(
+    perceived: dict[str, Any], context: Context
+) -> None:
     hdmi = hole_index_of(context, "hdmi", perceived["candidates"])
     assert perceived["hole_ranking"][0] == hdmi
     assert len(perceived["hole_views"]) == 3
@@ -132,7 +142,9 @@ def test_rank_holes_fails_without_views(context: Context, perceived: dict[str, A
     assert "no hole views" in behaviour.feedback_message
 
 
-def test_estimate_yaw_matches_the_true_hole_yaw(perceived: dict[str, Any], context: Context) -> None:
+def test_estimate_yaw_matches_the_true_hole_yaw(
+    perceived: dict[str, Any], context: Context
+) -> None:
     _restore(perceived, "candidates", "peg_views", "hole_views", "hole_ranking")
     behaviour = EstimateYaw(0)
     tick_until_done(behaviour, context)
@@ -152,7 +164,9 @@ def test_estimate_yaw_fails_for_a_rank_beyond_the_candidates(
     assert "no hole of rank 6" in behaviour.feedback_message
 
 
-def _attempt(context: Context, perceived: dict[str, Any], yaw_offset: float = 0.0) -> py_trees.composites.Sequence:
+def _attempt(
+    context: Context, perceived: dict[str, Any], yaw_offset: float = 0.0
+) -> py_trees.composites.Sequence:
     _restore(perceived, "candidates", "hole_ranking")
     truth = context.cell.ground_truth.scene.hole("hdmi")
     from bt_insert.records import YawHypothesis
@@ -175,7 +189,9 @@ def test_attempt_inserts_the_peg(perceived: dict[str, Any], context: Context) ->
     assert record.outcome == "inserted" and blackboard.read_value("inserted") is True
 
 
-def test_attempt_at_a_wrong_yaw_fails_in_contact_or_spiral(perceived: dict[str, Any], context: Context) -> None:
+def test_attempt_at_a_wrong_yaw_fails_in_contact_or_spiral(
+    perceived: dict[str, Any], context: Context
+) -> None:
     root = _attempt(context, perceived, yaw_offset=math.pi / 2)
     context.config.insertion.spiral.turns = 2.0  # a short search keeps the test fast
     tick_until_done(root, context)
@@ -218,7 +234,9 @@ def test_force_guard_runs_while_safe_and_fails_on_overload(context: Context) -> 
     assert "above the limit" in blackboard.read_value("safety_fault")
 
 
-def test_capture_views_preempted_cancels_its_move(perceived: dict[str, Any], context: Context) -> None:
+def test_capture_views_preempted_cancels_its_move(
+    perceived: dict[str, Any], context: Context
+) -> None:
     _restore(perceived, "candidates")
     behaviour = CaptureViews()
     tree = py_trees.trees.BehaviourTree(behaviour)

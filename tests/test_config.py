@@ -33,7 +33,9 @@ def test_yaml_round_trip(tmp_path: Path) -> None:
 def test_bad_value_names_file_and_key_path(tmp_path: Path) -> None:
     path = tmp_path / "cell.yaml"
     path.write_text("insertion:\n  spiral:\n    max_radius_mm: -1\n")
-    with pytest.raises(ConfigError, match=r"cell\.yaml: insertion\.spiral\.max_radius_mm: .*greater than 0"):
+    with pytest.raises(
+        ConfigError, match=r"cell\.yaml: insertion\.spiral\.max_radius_mm: .*greater than 0"
+    ):
         load_config(path)
 
 
@@ -54,10 +56,13 @@ def test_not_yaml_and_missing_file(tmp_path: Path) -> None:
 
 
 def test_override_unknown_key() -> None:
-    with pytest.raises(ConfigError, match="sim.sead: no such key"):
+    with pytest.raises(ConfigError, match=r"sim\.sead: no such key"):
         with_overrides(Config(), {"sim.sead": 1})
 
 
 def test_non_rigid_hand_eye_rejected() -> None:
-    with pytest.raises(ConfigError, match="cell.T_tool_camera"):
-        with_overrides(Config(), {"cell.T_tool_camera": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]})
+    with pytest.raises(ConfigError, match=r"cell\.T_tool_camera"):
+        with_overrides(
+            Config(),
+            {"cell.T_tool_camera": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]},
+        )

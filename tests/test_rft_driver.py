@@ -18,13 +18,13 @@ from typing import Any
 import can
 import numpy as np
 import pytest
-from bt_insert.drivers.rft import RFTCounters, RFTSensor
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bt_insert import rft_protocol as rft
 from bt_insert.cell import ForceTorqueSensor, VirtualClock, WallClock, Wrench
 from bt_insert.config import FTSensorConfig
+from bt_insert.drivers.rft import RFTCounters, RFTSensor
 from bt_insert.errors import DeviceError, InputError
 from bt_insert.sim.rft_device import RFTFaults, SimulatedRFT
 

@@ -9,7 +9,15 @@ import py_trees
 import pytest
 
 from bt_insert.errors import InputError
-from bt_insert.status import STATUS_COLOURS, TickLog, read_log, render_log, render_snapshot, select_tick, snapshot
+from bt_insert.status import (
+    STATUS_COLOURS,
+    TickLog,
+    read_log,
+    render_log,
+    render_snapshot,
+    select_tick,
+    snapshot,
+)
 
 
 def _tree() -> py_trees.trees.BehaviourTree:
@@ -18,7 +26,9 @@ def _tree() -> py_trees.trees.BehaviourTree:
         memory=True,
         children=[
             py_trees.behaviours.Success("First Step"),
-            py_trees.behaviours.TickCounter(name="Counting Step", duration=3, completion_status=py_trees.common.Status.FAILURE),
+            py_trees.behaviours.TickCounter(
+                name="Counting Step", duration=3, completion_status=py_trees.common.Status.FAILURE
+            ),
         ],
     )
     return py_trees.trees.BehaviourTree(root)
@@ -28,7 +38,9 @@ def _run(tmp_path: Path) -> tuple[py_trees.trees.BehaviourTree, TickLog]:
     tree = _tree()
     storage = py_trees.blackboard.Blackboard
     storage.set("/insert/contact_height_mm", 1.0)
-    log = TickLog(tmp_path / "ticks.jsonl", lambda: float(tree.count) * 0.035, ["/insert/contact_height_mm"])
+    log = TickLog(
+        tmp_path / "ticks.jsonl", lambda: float(tree.count) * 0.035, ["/insert/contact_height_mm"]
+    )
     tree.add_post_tick_handler(log.record)
     tree.setup()
     while tree.root.status != py_trees.common.Status.FAILURE:
@@ -40,12 +52,19 @@ def _run(tmp_path: Path) -> tuple[py_trees.trees.BehaviourTree, TickLog]:
 
 
 def test_log_has_one_line_per_changed_tick_in_py_trees_js_shape(tmp_path: Path) -> None:
-    tree, log = _run(tmp_path)
+    _, log = _run(tmp_path)
     lines = (tmp_path / "ticks.jsonl").read_text().splitlines()
     snaps = [json.loads(line) for line in lines]
     assert len(snaps) == log.lines
     for snap in snaps:
-        assert set(snap) >= {"timestamp", "behaviours", "visited_path", "blackboard", "tick", "time_s"}
+        assert set(snap) >= {
+            "timestamp",
+            "behaviours",
+            "visited_path",
+            "blackboard",
+            "tick",
+            "time_s",
+        }
         for node in snap["behaviours"].values():
             assert set(node) >= {"id", "status", "name", "colour", "children", "data"}
     last = snaps[-1]

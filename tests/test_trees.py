@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import pytest
+from episode_support import DemotingScorer, sim_config
 
 from bt_insert.cli import main
 from bt_insert.config import Config
@@ -14,9 +15,8 @@ from bt_insert.geometry import angle_difference
 from bt_insert.runner import EpisodeResult, Outcome, build_services, run_tree
 from bt_insert.scoring.factory import build_scorer
 from bt_insert.sim.cell import build_sim_cell
-from bt_insert.trees.insertion import create_root
 from bt_insert.trees import perception_only
-from episode_support import DemotingScorer, sim_config
+from bt_insert.trees.insertion import create_root
 
 
 def _run(config: Config, out: Path, **demote: bool) -> tuple[EpisodeResult, object]:
@@ -28,7 +28,7 @@ def _run(config: Config, out: Path, **demote: bool) -> tuple[EpisodeResult, obje
 
 
 def test_correct_hole_first_time_and_files(tmp_path: Path) -> None:
-    result, cell = _run(sim_config(), tmp_path)
+    result, _ = _run(sim_config(), tmp_path)
     assert result.outcome == Outcome.INSERTED, result.reason
     assert len(result.attempts) == 1
     names = result.ground_truth["hole_names"]
@@ -119,5 +119,7 @@ def test_cli_bad_config_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[st
     bad.write_text("insertion:\n  n_id: 0\n")
     assert main(["run", "--config", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "bad.yaml: insertion.n_id" in capsys.readouterr().err
-    assert main(["run", "--scene", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(["run", "--scene", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "o")]) == 2
+    )
     assert main(["run", "--render", "every", "x", "--out", str(tmp_path / "o")]) == 2

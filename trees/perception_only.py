@@ -23,7 +23,10 @@ def create_root(config: Config) -> py_trees.behaviour.Behaviour:
     work = py_trees.composites.Sequence(
         "Dry Run",
         memory=True,
-        children=[create_perceive(), py_trees.composites.Sequence("Estimate Yaws", memory=True, children=yaws)],
+        children=[
+            create_perceive(),
+            py_trees.composites.Sequence("Estimate Yaws", memory=True, children=yaws),
+        ],
     )
     return py_trees.composites.Parallel(
         "Perceive Only",

@@ -108,6 +108,9 @@ class MotionBehaviour(ContextBehaviour):
 
     def on_success(self) -> Status:
         """Called once when the primitive succeeded; returns the behaviour's status."""
+        self.feedback_message = (
+            self.handle.reason or f"done in {self.handle.metrics.elapsed_s:.2f} s"
+        )
         return Status.SUCCESS
 
     def on_failure(self, reason: str) -> None:

@@ -64,7 +64,9 @@ class Approach(MotionBehaviour):
         self.hole_rank = hole_rank
         self.yaw_rank = yaw_rank
         self.board = blackboard.attach(
-            self, read=("hole_ranking", "candidates", "yaw_hypotheses", "attempts"), write=("attempts",)
+            self,
+            read=("hole_ranking", "candidates", "yaw_hypotheses", "attempts"),
+            write=("attempts",),
         )
 
     def make_primitive(self) -> Any:
@@ -73,11 +75,15 @@ class Approach(MotionBehaviour):
 
         hypotheses = self.board.yaw_hypotheses.get(self.hole_rank, [])
         if self.yaw_rank >= len(hypotheses):
-            raise InputError(f"no yaw hypothesis {self.yaw_rank + 1} for hole rank {self.hole_rank + 1}")
+            raise InputError(
+                f"no yaw hypothesis {self.yaw_rank + 1} for hole rank {self.hole_rank + 1}"
+            )
         index = self.board.hole_ranking[self.hole_rank]
         x, y, z = (float(v) for v in self.board.candidates[index].centroid_world)
         config, robot, clock = self.context.config, self.context.cell.robot, self.context.cell.clock
-        yaw = nearest_equivalent_yaw(hypotheses[self.yaw_rank].world_yaw, tool_yaw(robot.read_pose()))
+        yaw = nearest_equivalent_yaw(
+            hypotheses[self.yaw_rank].world_yaw, tool_yaw(robot.read_pose())
+        )
         attempts = list(self.board.attempts) if self.board.exists("attempts") else []
         attempts.append(
             AttemptRecord(
@@ -119,7 +125,9 @@ class Contact(MotionBehaviour):
 
     def __init__(self, name: str = "Contact") -> None:
         super().__init__(name)
-        self.board = blackboard.attach(self, read=("attempts",), write=("contact_height_mm", "attempts"))
+        self.board = blackboard.attach(
+            self, read=("attempts",), write=("contact_height_mm", "attempts")
+        )
 
     def make_primitive(self) -> Any:
         """A GuardedDescend that knows the estimated plate height at the hole.
@@ -144,7 +152,7 @@ class Contact(MotionBehaviour):
         record = _current_attempt(self)
         if record is not None:
             record.contact_height_mm = height
-        self.feedback_message = f"contact at z={height:.2f} mm"
+        self.feedback_message = f"z={height:.2f} mm: {self.handle.reason}"
         return Status.SUCCESS
 
     def on_failure(self, reason: str) -> None:
@@ -160,7 +168,9 @@ class Spiral(MotionBehaviour):
 
     def __init__(self, name: str = "Spiral") -> None:
         super().__init__(name)
-        self.board = blackboard.attach(self, read=("contact_height_mm", "attempts"), write=("attempts",))
+        self.board = blackboard.attach(
+            self, read=("contact_height_mm", "attempts"), write=("attempts",)
+        )
 
     def make_primitive(self) -> Any:
         """A SpiralSearch from the contact height."""

@@ -117,7 +117,9 @@ class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
 
         ranking = self.board.hole_ranking
         if self.hole_rank >= len(ranking):
-            raise InputError(f"no hole of rank {self.hole_rank + 1}: only {len(ranking)} candidates")
+            raise InputError(
+                f"no hole of rank {self.hole_rank + 1}: only {len(ranking)} candidates"
+            )
         index = ranking[self.hole_rank]
         views: ViewPair = self.board.hole_views[index]
         candidate = self.board.candidates[index]

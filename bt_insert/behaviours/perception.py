@@ -96,7 +96,9 @@ class CaptureViews(MotionBehaviour):
 
     def __init__(self, name: str = "Capture Views") -> None:
         super().__init__(name)
-        self.board = blackboard.attach(self, read=("candidates",), write=("hole_views", "peg_views"))
+        self.board = blackboard.attach(
+            self, read=("candidates",), write=("hole_views", "peg_views")
+        )
         self._steps: list[_ViewStep] = []
         self._views: dict[tuple[int, str], View] = {}
         self._capture: Any = None
@@ -108,8 +110,12 @@ class CaptureViews(MotionBehaviour):
         config, hand_eye = self.context.config, self.context.cell.T_tool_camera
         self._steps = []
         for index, candidate in enumerate(self.board.candidates):
-            self._steps.append(_ViewStep(index, "cross", cross_view_pose(candidate, config, hand_eye)))
-            self._steps.append(_ViewStep(index, "angled", angled_view_pose(candidate, config, hand_eye)))
+            self._steps.append(
+                _ViewStep(index, "cross", cross_view_pose(candidate, config, hand_eye))
+            )
+            self._steps.append(
+                _ViewStep(index, "angled", angled_view_pose(candidate, config, hand_eye))
+            )
         self._views = {}
         self._capture = None
         super().initialise()
@@ -136,7 +142,9 @@ class CaptureViews(MotionBehaviour):
         if status != Status.SUCCESS:
             return status
         self._capture = self._start_capture(self._steps[0])
-        self.feedback_message = f"capturing {self._steps[0].kind} view of candidate {self._steps[0].candidate}"
+        self.feedback_message = (
+            f"capturing {self._steps[0].kind} view of candidate {self._steps[0].candidate}"
+        )
         return Status.RUNNING
 
     def _start_capture(self, step: _ViewStep) -> Any:
@@ -149,7 +157,9 @@ class CaptureViews(MotionBehaviour):
 
         def job() -> View:
             frame = camera.capture(region)
-            return crop_hole_view(frame, candidate.centroid_world, step.kind, config, candidate.size_mm)
+            return crop_hole_view(
+                frame, candidate.centroid_world, step.kind, config, candidate.size_mm
+            )
 
         return self.context.worker.submit(job)
 

@@ -147,7 +147,6 @@ class SimCamera:
             timestamp=stamp,
         )
 
-
     def _render_window(
         self, T_world_camera: NDArray[np.float64], box: tuple[int, int, int, int]
     ) -> RenderResult:

@@ -83,7 +83,11 @@ class SimGroundTruth:
             "scene": self.scene.name,
             "hole_names": [hole.name for hole in self.scene.holes],
             "holes": [
-                {"name": hole.name, "xy_mm": [float(v) for v in hole.xy], "yaw_rad": float(hole.yaw)}
+                {
+                    "name": hole.name,
+                    "xy_mm": [float(v) for v in hole.xy],
+                    "yaw_rad": float(hole.yaw),
+                }
                 for hole in self.scene.holes
             ],
             "peg_hole": self.peg_hole.name,
