@@ -230,8 +230,8 @@ def test_force_guard_runs_while_safe_and_fails_on_overload(context: Context) -> 
     context.loop.step(2)
     tree.tick()
     assert guard.status == Status.FAILURE
-    assert "above the limit" in guard.feedback_message
-    assert "above the limit" in blackboard.read_value("safety_fault")
+    assert "above safety.max_force_n" in guard.feedback_message
+    assert "above safety.max_force_n" in blackboard.read_value("safety_fault")
 
 
 def test_capture_views_preempted_cancels_its_move(

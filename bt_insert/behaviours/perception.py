@@ -11,13 +11,14 @@ from py_trees.common import Status
 
 from bt_insert import blackboard
 from bt_insert.behaviours.base import MotionBehaviour, WorkerBehaviour
+from bt_insert.config import Config
 from bt_insert.errors import InputError
-from bt_insert.geometry import compose, invert, look_at
+from bt_insert.geometry import compose, invert
 from bt_insert.views import View, ViewKind, ViewPair
 from bt_insert.worker import CancelToken
 
 
-def overview_tool_pose(config: Any, T_tool_camera: np.ndarray) -> np.ndarray:
+def overview_tool_pose(config: Config, T_tool_camera: np.ndarray) -> np.ndarray:
     """Tool pose that puts the camera straight above the work area, image up = world +y.
 
     Args:
@@ -27,10 +28,13 @@ def overview_tool_pose(config: Any, T_tool_camera: np.ndarray) -> np.ndarray:
     Returns:
         ``T_world_tool``.
     """
+    from bt_insert.perception.view_capture import cross_view_camera_pose
+
     x, y = config.detection.overview_xy_mm
-    height = config.detection.overview_height_mm
-    T_world_camera = look_at((x, y, height), (x, y, 0.0), up_hint=(0.0, 1.0, 0.0))
-    return compose(T_world_camera, invert(T_tool_camera))
+    table = np.array([x, y, 0.0])
+    return compose(
+        cross_view_camera_pose(table, config.detection.overview_height_mm), invert(T_tool_camera)
+    )
 
 
 class MoveToOverview(MotionBehaviour):

@@ -6,39 +6,7 @@ from py_trees.common import Status
 
 from bt_insert import blackboard
 from bt_insert.behaviours.base import ContextBehaviour
-from bt_insert.cell import Wrench
-
-
-def safety_violation(
-    wrench: Wrench | None,
-    stale: bool,
-    max_force_n: float,
-    max_torque_nm: float,
-) -> str | None:
-    """Why the current force-torque state is unsafe, or None when it is fine.
-
-    Args:
-        wrench: Latest sample (None before the first one).
-        stale: Whether the sensor reports stale data.
-        max_force_n: Force limit.
-        max_torque_nm: Torque limit.
-
-    Returns:
-        A reason, or None.
-    """
-    if stale:
-        return "force-torque data is stale"
-    if wrench is None:
-        return None
-    if wrench.overload:
-        return f"force-torque sensor overload on {', '.join(wrench.overload)}"
-    force = wrench.force_norm
-    if force > max_force_n:
-        return f"force {force:.2f} N above the limit {max_force_n:.2f} N"
-    torque = float((wrench.torque**2).sum() ** 0.5)
-    if torque > max_torque_nm:
-        return f"torque {torque:.3f} N m above the limit {max_torque_nm:.3f} N m"
-    return None
+from bt_insert.motion.control_loop import safety_violation
 
 
 class ForceGuard(ContextBehaviour):
@@ -55,13 +23,13 @@ class ForceGuard(ContextBehaviour):
     def update(self) -> Status:
         """Checks the loop's safety fault, then the latest sample."""
         context = self.context
-        safety = context.config.safety
         sensor = context.cell.ft_sensor
         event = context.loop.safety_fault
         reason = None if event is None else f"{event.primitive}: {event.reason}"
         if reason is None:
+            # The same rules the control loop applies every cycle, here between motions too.
             reason = safety_violation(
-                sensor.latest(), sensor.is_stale(), safety.max_force_n, safety.max_torque_nm
+                sensor.latest(), sensor.is_stale(), context.config, check_force=True
             )
         if reason is None:
             latest = sensor.latest()
