@@ -68,6 +68,23 @@ def create_attempt(hole_rank: int, yaw_rank: int) -> py_trees.composites.Sequenc
     )
 
 
+def guarded(name: str, work: py_trees.behaviour.Behaviour) -> py_trees.composites.Parallel:
+    """Runs ``work`` beside a force guard: succeeds with it, fails when either fails.
+
+    Args:
+        name: Name of the parallel.
+        work: The subtree to guard.
+
+    Returns:
+        The parallel; when it ends, the guard (still running) is stopped.
+    """
+    return py_trees.composites.Parallel(
+        name,
+        policy=py_trees.common.ParallelPolicy.SuccessOnSelected(children=[work], synchronise=False),
+        children=[ForceGuard(), work],
+    )
+
+
 def create_root(config: Config) -> py_trees.behaviour.Behaviour:
     """Builds the insertion tree for ``config.insertion.n_id`` holes and ``n_se2`` yaws.
 
@@ -98,8 +115,4 @@ def create_root(config: Config) -> py_trees.behaviour.Behaviour:
             py_trees.composites.Selector("Try Holes", memory=True, children=holes),
         ],
     )
-    return py_trees.composites.Parallel(
-        "Insert",
-        policy=py_trees.common.ParallelPolicy.SuccessOnSelected(children=[work], synchronise=False),
-        children=[ForceGuard(), work],
-    )
+    return guarded("Insert", work)

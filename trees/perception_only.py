@@ -5,9 +5,8 @@ from __future__ import annotations
 import py_trees
 
 from bt_insert.behaviours.matching import EstimateYaw
-from bt_insert.behaviours.safety import ForceGuard
 from bt_insert.config import Config
-from bt_insert.trees.insertion import create_perceive
+from bt_insert.trees.insertion import create_perceive, guarded
 
 
 def create_root(config: Config) -> py_trees.behaviour.Behaviour:
@@ -28,8 +27,4 @@ def create_root(config: Config) -> py_trees.behaviour.Behaviour:
             py_trees.composites.Sequence("Estimate Yaws", memory=True, children=yaws),
         ],
     )
-    return py_trees.composites.Parallel(
-        "Perceive Only",
-        policy=py_trees.common.ParallelPolicy.SuccessOnSelected(children=[work], synchronise=False),
-        children=[ForceGuard(), work],
-    )
+    return guarded("Perceive Only", work)
