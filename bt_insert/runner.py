@@ -184,6 +184,7 @@ def run_tree(
         The episode result.
     """
     config, cell, loop = context.config, context.cell, context.loop
+    out_dir = out_dir.resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     tree = py_trees.trees.BehaviourTree(root)
     keys = [spec.path for spec in blackboard.KEYS.values()]

@@ -14,6 +14,8 @@ from bt_insert.eval.matching import run_matching
 from bt_insert.eval.synthetic import generate_dataset
 from bt_insert.sim.scene import load_scene
 
+SMALL = ("printed", "connectors")
+
 
 def _digest(root: Path) -> dict[str, str]:
     return {
@@ -26,14 +28,15 @@ def _digest(root: Path) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("synthetic") / "data"
-    generate_dataset(root, seed=3, categories=("printed", "connectors"), limit=2, crop_px=96, progress=False)
+    generate_dataset(root, seed=3, categories=SMALL, limit=2, crop_px=96, progress=False)
     return root
 
 
 def test_connector_scene_has_the_paper_types() -> None:
     names = {h.name for h in load_scene("connectors", randomize=False).holes}
     expected = {"hdmi", "mini-hdmi", "usb-a", "usb-b", "usb-c", "micro-usb", "rj45", "rj11"}
-    expected |= {"dc-5.5-2.1", "dc-3.5-1.35", "displayport", "vga", "dvi", "audio-3.5", "xlr", "sma"}
+    expected |= {"dc-5.5-2.1", "dc-3.5-1.35", "displayport", "vga", "dvi", "audio-3.5"}
+    expected |= {"xlr", "sma"}
     assert expected <= names and len(names) >= 19
 
 
@@ -60,7 +63,7 @@ def test_generated_dataset_round_trip(small: Path) -> None:
 
 def test_same_seed_same_files_other_seed_other_views(small: Path, tmp_path: Path) -> None:
     again = tmp_path / "again"
-    generate_dataset(again, seed=3, categories=("printed", "connectors"), limit=2, crop_px=96, progress=False)
+    generate_dataset(again, seed=3, categories=SMALL, limit=2, crop_px=96, progress=False)
     assert _digest(again) == _digest(small)
     other = tmp_path / "other"
     generate_dataset(other, seed=4, categories=("printed",), limit=1, crop_px=96, progress=False)
