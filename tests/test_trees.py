@@ -48,6 +48,23 @@ def test_correct_hole_first_time_and_files(tmp_path: Path) -> None:
     assert (tmp_path / "tree.png").stat().st_size > 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["exit_code"] == 0 and summary["attempts"][0]["outcome"] == "inserted"
+    # Any tick of the log redraws through the command line.
+    tick = snaps[len(snaps) // 2]["tick"]
+    assert (
+        main(
+            [
+                "render",
+                str(tmp_path / "ticks.jsonl"),
+                "--tick",
+                str(tick),
+                "--out",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 0
+    )
+    redrawn = (tmp_path / "r" / f"tick_{tick}.txt").read_text()
+    assert "Insert [*]" in redrawn
 
 
 def test_wrong_hole_ranked_first_leads_to_the_second_hole(tmp_path: Path) -> None:
@@ -109,9 +126,12 @@ def test_force_overload_halts_within_a_cycle_and_exits_3(tmp_path: Path) -> None
 def test_perception_only_tree_dry_run(tmp_path: Path) -> None:
     config = sim_config()
     cell = build_sim_cell(config)
-    result = run_tree(perception_only.create_root(config), build_services(config, cell), tmp_path)
+    context = build_services(config, cell)
+    result = run_tree(perception_only.create_root(config), context, tmp_path, render_every=100)
     assert result.outcome == Outcome.NOT_INSERTED and result.reason == "dry run finished"
     assert not result.attempts
+    snapshots = sorted((tmp_path / "snapshots").glob("tick_*.svg"))
+    assert len(snapshots) == result.ticks // 100
 
 
 def test_cli_bad_config_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
