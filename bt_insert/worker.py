@@ -1,9 +1,11 @@
 """Background work for behaviours whose ``update()`` must not block.
 
 Perception and scoring run on a :class:`Worker`; a behaviour submits a job in
-``initialise()`` and polls the future in ``update()``. In lockstep simulation the runner
-calls :meth:`Worker.drain` between ticks, so every job finishes within the tick that
-started it and runs are reproducible; on a real cell jobs simply run while the tree ticks.
+``initialise()`` and polls the future in ``update()``. A preempted behaviour cancels its
+job if it has not started; a running job finishes and its result is dropped. In lockstep
+simulation the runner calls :meth:`Worker.drain` between ticks, so every job finishes
+within the tick that started it and runs are reproducible; on a real cell jobs simply run
+while the tree ticks.
 """
 
 from __future__ import annotations
@@ -14,22 +16,6 @@ from concurrent.futures import Future, ThreadPoolExecutor, wait
 from typing import Any, TypeVar
 
 T = TypeVar("T")
-
-
-class CancelToken:
-    """Cooperative cancellation flag handed to long jobs."""
-
-    def __init__(self) -> None:
-        self._event = threading.Event()
-
-    def cancel(self) -> None:
-        """Asks the job to stop at its next check."""
-        self._event.set()
-
-    @property
-    def cancelled(self) -> bool:
-        """True once :meth:`cancel` was called."""
-        return self._event.is_set()
 
 
 class Worker:

@@ -16,7 +16,6 @@ from py_trees.common import Status
 
 from bt_insert.behaviours.context import Context, context_from
 from bt_insert.errors import BtInsertError
-from bt_insert.worker import CancelToken
 
 T = TypeVar("T")
 
@@ -127,13 +126,9 @@ class WorkerBehaviour(ContextBehaviour, Generic[T]):
     def __init__(self, name: str) -> None:
         super().__init__(name)
         self._future: Future[T] | None = None
-        self._token = CancelToken()
 
-    def prepare(self, token: CancelToken) -> Callable[[], T]:
+    def prepare(self) -> Callable[[], T]:
         """Reads the inputs and returns the job to run in the background.
-
-        Args:
-            token: Cancellation flag the job may check.
 
         Returns:
             A callable without arguments.
@@ -150,9 +145,8 @@ class WorkerBehaviour(ContextBehaviour, Generic[T]):
     def initialise(self) -> None:
         """Submits the job."""
         self._future = None
-        self._token = CancelToken()
         try:
-            job = self.prepare(self._token)
+            job = self.prepare()
         except BtInsertError as error:
             self.feedback_message = str(error)
             return
@@ -175,6 +169,5 @@ class WorkerBehaviour(ContextBehaviour, Generic[T]):
     def terminate(self, new_status: Status) -> None:
         """Cancels the job when preempted."""
         if new_status == Status.INVALID and self._future is not None and not self._future.done():
-            self._token.cancel()
             self._future.cancel()
             self.feedback_message = "preempted: job cancelled"

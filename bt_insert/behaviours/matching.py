@@ -13,7 +13,6 @@ from bt_insert.behaviours.base import WorkerBehaviour
 from bt_insert.errors import InputError
 from bt_insert.records import YawHypothesis
 from bt_insert.views import ViewPair
-from bt_insert.worker import CancelToken
 
 ROTATIONS_DEG = (0, 90, 180, 270)
 
@@ -27,7 +26,7 @@ class RankHoles(WorkerBehaviour[list[Any]]):
             self, read=("peg_views", "hole_views"), write=("hole_answers", "hole_ranking")
         )
 
-    def prepare(self, token: CancelToken) -> Callable[[], list[Any]]:
+    def prepare(self) -> Callable[[], list[Any]]:
         """Scores every candidate against the peg in one call."""
         scorer, peg, holes = self.context.scorer, self.board.peg_views, list(self.board.hole_views)
         if not holes:
@@ -105,7 +104,7 @@ class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
             write=("yaw_hypotheses",),
         )
 
-    def prepare(self, token: CancelToken) -> Callable[[], list[YawHypothesis]]:
+    def prepare(self) -> Callable[[], list[YawHypothesis]]:
         """Builds the rotations and the world-yaw mapping of this hole's cross view."""
         from bt_insert.perception.view_capture import canonical_hole_view
         from bt_insert.perception.yaw import (

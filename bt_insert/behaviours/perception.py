@@ -15,7 +15,6 @@ from bt_insert.config import Config
 from bt_insert.errors import InputError
 from bt_insert.geometry import compose, invert
 from bt_insert.views import View, ViewKind, ViewPair
-from bt_insert.worker import CancelToken
 
 
 def overview_tool_pose(config: Config, T_tool_camera: np.ndarray) -> np.ndarray:
@@ -58,7 +57,7 @@ class DetectHoles(WorkerBehaviour[tuple[Any, list[Any]]]):
         super().__init__(name)
         self.board = blackboard.attach(self, write=("overview", "candidates"))
 
-    def prepare(self, token: CancelToken) -> Callable[[], tuple[Any, list[Any]]]:
+    def prepare(self) -> Callable[[], tuple[Any, list[Any]]]:
         """Captures and detects with the cell's camera and the configured segmenter."""
         from bt_insert.perception.localisation import detect_holes
 
