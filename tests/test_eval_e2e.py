@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -182,8 +183,17 @@ def test_two_workers_give_the_results_of_one(tmp_path: Path) -> None:
     _, alone_files = run_e2e(tmp_path / "one", placements=1, seed=2, pegs=["usb-c"], progress=False)
     alone = json.loads(alone_files["results"].read_text())
     saved = json.loads(files["results"].read_text())
-    assert saved["episodes"][1] == alone["episodes"][0]
+    assert _without_wall_time(saved["episodes"][1]) == _without_wall_time(alone["episodes"][0])
     assert saved["per_connector"]["usb-c"] == alone["per_connector"]["usb-c"]
+
+
+def _without_wall_time(value: Any) -> Any:
+    # Everything an episode reports but the wall-clock durations must repeat exactly.
+    if isinstance(value, dict):
+        return {k: _without_wall_time(v) for k, v in value.items() if "wall" not in k}
+    if isinstance(value, list):
+        return [_without_wall_time(v) for v in value]
+    return value
 
 
 def test_figures_from_a_summary(tmp_path: Path) -> None:

@@ -12,6 +12,8 @@ from bt_insert.errors import InputError
 
 FloatArray = NDArray[np.float64]
 
+_REFINE_ROUNDS = 20
+
 
 @dataclass(frozen=True)
 class Plane:
@@ -87,8 +89,15 @@ def fit_plane(
     o3d.utility.random.seed(seed)
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
     _, inliers = cloud.segment_plane(distance_mm, 3, iterations)
-    plane = least_squares_plane(P[np.asarray(inliers, dtype=np.intp)])
-    refined = np.flatnonzero(np.abs(plane.signed_distance(P)) <= distance_mm)
-    if len(refined) >= 3:
-        plane = least_squares_plane(P[refined])
-    return plane, refined
+    indices = np.asarray(inliers, dtype=np.intp)
+    plane = least_squares_plane(P[indices])
+    # open3d's seeded RANSAC is not repeatable (its inlier sets vary between calls); refining
+    # to a fixed point of "inliers -> least squares" makes the result depend only on the
+    # basin RANSAC lands in, so repeated runs give the same plane.
+    for _ in range(_REFINE_ROUNDS):
+        refined = np.flatnonzero(np.abs(plane.signed_distance(P)) <= distance_mm)
+        if len(refined) < 3 or np.array_equal(refined, indices):
+            break
+        indices = refined
+        plane = least_squares_plane(P[indices])
+    return plane, indices
