@@ -179,3 +179,15 @@ def test_peg_view_camera_frames_agree_with_the_crop_centre() -> None:
         transform_points(invert(frame.T_world_camera), np.zeros(3)), frame.intrinsics
     )
     np.testing.assert_allclose(tip[0], [frame.intrinsics.cx, frame.intrinsics.cy], atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["moon", "heart", "bolt"])
+def test_asymmetric_peg_views_hold_the_whole_peg(name: str) -> None:
+    scene = load_scene("puzzle", seed=0, randomize=False)
+    views = peg_views_from_camera(
+        PegCamera(peg_for(scene.hole(name).spec), VirtualClock()), Config()
+    )
+    for view in (views.cross, views.angled):
+        assert view.mask is not None and view.mask.any()
+        border = np.concatenate([view.mask[0], view.mask[-1], view.mask[:, 0], view.mask[:, -1]])
+        assert not border.any(), f"{name} {view.kind} view cuts the peg"

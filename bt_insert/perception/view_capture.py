@@ -268,13 +268,17 @@ def _peg_view(frame: RGBDFrame, kind: ViewKind, config: Config) -> View:
     views = config.views
     tip = np.zeros(3)
     # First a crop of the whole image around the tip to measure the peg, then the view.
-    distance = float(transform_points(invert(frame.T_world_camera), tip)[2])
+    tip_camera = transform_points(invert(frame.T_world_camera), tip)
+    distance = float(tip_camera[2])
     mask = _tip_mask(frame.depth_mm, _PEG_BAND_MM)
     if mask is None:
         raise InputError(f"peg {kind} view: no peg found in front of the peg camera")
     rows, cols = np.nonzero(mask)
-    extent_px = max(np.ptp(rows), np.ptp(cols)) + 1.0
-    size_mm = extent_px * distance / frame.intrinsics.fx
+    # The crop is centred on the tip centre, so it must reach the farthest peg pixel from
+    # it: an asymmetric peg (a moon) extends further on one side than its width suggests.
+    u, v = project_points(tip_camera, frame.intrinsics)[0]
+    reach_px = float(np.hypot(cols - u, rows - v).max()) + 1.0
+    size_mm = 2.0 * reach_px * distance / frame.intrinsics.fx
     crop = _crop_around(frame, tip, size_mm + 2.0 * views.crop_margin_mm, views.crop_size_px)
     peg_mask = _tip_mask(crop.frame.depth_mm, _PEG_BAND_MM)
     # The peg camera looks up at the tip; mirroring left-right shows the peg as it would
