@@ -12,20 +12,24 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 os.environ.setdefault("PY_TREES_DISABLE_COLORS", "1")
 # Set before numpy loads: threaded BLAS on tall (N, 3) products is far slower on few cores
 # and competes with the control loop.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from bt_insert.errors import DeviceError, InputError, SafetyAbort  # noqa: E402
+from bt_insert.errors import DeviceError, InputError, SafetyAbort
+
+if TYPE_CHECKING:
+    from bt_insert.config import Config
 
 EXIT_OK, EXIT_NOT_INSERTED, EXIT_BAD_INPUT, EXIT_SAFETY = 0, 1, 2, 3
 
 Handler = Callable[[argparse.Namespace], int]
 
 
-def _load_run_config(args: argparse.Namespace) -> object:
+def _load_run_config(args: argparse.Namespace) -> Config:
     from bt_insert.config import load_config, with_overrides
 
     overrides: dict[str, object] = {}
@@ -63,7 +67,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     config = _load_run_config(args)
     render_every = _render_every(args.render)
-    result = run_episode(config, Path(args.out), tree=args.tree, render_every=render_every)  # type: ignore[arg-type]
+    result = run_episode(config, Path(args.out), tree=args.tree, render_every=render_every)
     print(format_summary(result))
     return int(result.outcome)
 
@@ -171,7 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--out", default="render")
     render.set_defaults(handler=cmd_render)
 
-    scene = commands.add_parser("scene", help="simulated scenes").add_subparsers(dest="scene_command", required=True)
+    scene = commands.add_parser("scene", help="simulated scenes").add_subparsers(
+        dest="scene_command", required=True
+    )
     scene_render = scene.add_parser("render", help="render a scene's overview to files")
     scene_render.add_argument("scene")
     scene_render.add_argument("--seed", type=int, default=0)
@@ -243,7 +249,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         The exit code.
     """
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
     handler: Handler = args.handler
     try:
         return handler(args)
