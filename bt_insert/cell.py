@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bt_insert.errors import InputError
+from bt_insert.geometry import invert, transform_points
 
 if TYPE_CHECKING:
     from bt_insert.config import Config
@@ -318,8 +319,6 @@ class CaptureRegion:
             The box clipped to the image, or None when the sphere is not in front of the
             camera or misses the image.
         """
-        from bt_insert.geometry import invert, transform_points
-
         center = transform_points(invert(T_world_camera), np.asarray(self.center_world, float))
         r = float(self.radius_mm)
         if center[2] - r <= 1e-6:

@@ -17,6 +17,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from bt_insert.errors import ConfigError
+from bt_insert.geometry import check_transform
 
 
 class Section(BaseModel):
@@ -317,8 +318,6 @@ class RobotDriverConfig(Section):
     @field_validator("T_world_base")
     @classmethod
     def _rigid_base(cls, value: list[list[float]]) -> list[list[float]]:
-        from bt_insert.geometry import check_transform
-
         check_transform(value, "T_world_base")
         return value
 
@@ -363,8 +362,6 @@ class CellConfig(Section):
     @field_validator("T_tool_camera")
     @classmethod
     def _rigid(cls, value: list[list[float]]) -> list[list[float]]:
-        from bt_insert.geometry import check_transform
-
         check_transform(value, "T_tool_camera")
         return value
 

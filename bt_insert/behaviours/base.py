@@ -16,6 +16,7 @@ from py_trees.common import Status
 
 from bt_insert.behaviours.context import Context, context_from
 from bt_insert.errors import BtInsertError
+from bt_insert.motion.primitives import PrimitiveStatus
 
 T = TypeVar("T")
 
@@ -81,8 +82,6 @@ class MotionBehaviour(ContextBehaviour):
 
     def update(self) -> Status:
         """Polls the primitive."""
-        from bt_insert.motion.primitives import PrimitiveStatus
-
         if self.handle is None:
             return Status.FAILURE
         status = self.handle.status

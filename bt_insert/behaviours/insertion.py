@@ -16,6 +16,8 @@ from bt_insert import blackboard
 from bt_insert.behaviours.base import ContextBehaviour, MotionBehaviour
 from bt_insert.errors import InputError
 from bt_insert.geometry import tool_down_pose, tool_yaw, wrap_angle
+from bt_insert.motion.primitives import GuardedDescend, MoveTo, SpiralSearch
+from bt_insert.motion.primitives import Retract as RetractPrimitive
 from bt_insert.records import AttemptRecord
 
 
@@ -41,8 +43,6 @@ class Retract(MotionBehaviour):
 
     def make_primitive(self) -> Any:
         """A Retract to ``retract_height_mm`` above the highest candidate (or stays higher)."""
-        from bt_insert.motion.primitives import Retract as RetractPrimitive
-
         config = self.context.config
         plate_z = max(float(c.centroid_world[2]) for c in self.board.candidates)
         current_z = float(self.context.cell.robot.read_pose()[2, 3])
@@ -71,8 +71,6 @@ class Approach(MotionBehaviour):
 
     def make_primitive(self) -> Any:
         """A MoveTo above the hole at the hypothesis' yaw; records the attempt."""
-        from bt_insert.motion.primitives import MoveTo
-
         hypotheses = self.board.yaw_hypotheses.get(self.hole_rank, [])
         if self.yaw_rank >= len(hypotheses):
             raise InputError(
@@ -135,8 +133,6 @@ class Contact(MotionBehaviour):
         A well-aimed peg enters the hole without touching the plate; the expected surface
         lets the descent end (as contact at the plate height) instead of failing.
         """
-        from bt_insert.motion.primitives import GuardedDescend
-
         record = _current_attempt(self)
         surface = None if record is None else float(record.target_xyz[2])
         return GuardedDescend(self.context.config, expected_surface_z_mm=surface)
@@ -174,8 +170,6 @@ class Spiral(MotionBehaviour):
 
     def make_primitive(self) -> Any:
         """A SpiralSearch from the contact height."""
-        from bt_insert.motion.primitives import SpiralSearch
-
         return SpiralSearch(float(self.board.contact_height_mm), self.context.config)
 
     def progress(self) -> str:

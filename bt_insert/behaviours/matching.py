@@ -6,12 +6,16 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from py_trees.common import Status
 
 from bt_insert import blackboard
 from bt_insert.behaviours.base import WorkerBehaviour
 from bt_insert.errors import InputError
+from bt_insert.perception.view_capture import canonical_hole_view
+from bt_insert.perception.yaw import four_rotations, image_angle_to_world_yaw, min_area_rect_theta
 from bt_insert.records import YawHypothesis
+from bt_insert.scoring.ranking import rank
 from bt_insert.views import ViewPair
 
 ROTATIONS_DEG = (0, 90, 180, 270)
@@ -35,8 +39,6 @@ class RankHoles(WorkerBehaviour[list[Any]]):
 
     def on_result(self, result: list[Any]) -> Status:
         """Stores the answers and the ranking (Yes by descending p, then No by ascending p)."""
-        from bt_insert.scoring.ranking import rank
-
         ranking = rank(result)
         self.board.hole_answers = result
         self.board.hole_ranking = ranking
@@ -106,14 +108,6 @@ class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
 
     def prepare(self) -> Callable[[], list[YawHypothesis]]:
         """Builds the rotations and the world-yaw mapping of this hole's cross view."""
-        from bt_insert.perception.view_capture import canonical_hole_view
-        from bt_insert.perception.yaw import (
-            four_rotations,
-            image_angle_to_world_yaw,
-            min_area_rect_theta,
-        )
-        from bt_insert.scoring.ranking import rank
-
         ranking = self.board.hole_ranking
         if self.hole_rank >= len(ranking):
             raise InputError(
@@ -158,8 +152,6 @@ class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
 
 
 def _mask_centre(mask: Any) -> tuple[float, float]:
-    import numpy as np
-
     rows, cols = np.nonzero(mask)
     if rows.size == 0:
         raise InputError("empty hole mask in the cross view")

@@ -14,6 +14,17 @@ from bt_insert.behaviours.base import MotionBehaviour, WorkerBehaviour
 from bt_insert.config import Config
 from bt_insert.errors import InputError
 from bt_insert.geometry import compose, invert
+from bt_insert.motion.primitives import MoveTo
+from bt_insert.perception.localisation import detect_holes
+from bt_insert.perception.view_capture import (
+    angled_view_pose,
+    crop_hole_view,
+    cross_view_camera_pose,
+    cross_view_pose,
+    hole_view_region,
+    peg_views_from_camera,
+    peg_views_from_files,
+)
 from bt_insert.views import View, ViewKind, ViewPair
 
 
@@ -27,8 +38,6 @@ def overview_tool_pose(config: Config, T_tool_camera: np.ndarray) -> np.ndarray:
     Returns:
         ``T_world_tool``.
     """
-    from bt_insert.perception.view_capture import cross_view_camera_pose
-
     x, y = config.detection.overview_xy_mm
     table = np.array([x, y, 0.0])
     return compose(
@@ -44,8 +53,6 @@ class MoveToOverview(MotionBehaviour):
 
     def make_primitive(self) -> Any:
         """A MoveTo towards the overview pose."""
-        from bt_insert.motion.primitives import MoveTo
-
         config = self.context.config
         return MoveTo(overview_tool_pose(config, self.context.cell.T_tool_camera), config)
 
@@ -59,8 +66,6 @@ class DetectHoles(WorkerBehaviour[tuple[Any, list[Any]]]):
 
     def prepare(self) -> Callable[[], tuple[Any, list[Any]]]:
         """Captures and detects with the cell's camera and the configured segmenter."""
-        from bt_insert.perception.localisation import detect_holes
-
         context = self.context
         camera, segmenter, config = context.cell.camera, context.segmenter, context.config.detection
 
@@ -108,8 +113,6 @@ class CaptureViews(MotionBehaviour):
 
     def initialise(self) -> None:
         """Plans the view poses and starts the first move."""
-        from bt_insert.perception.view_capture import angled_view_pose, cross_view_pose
-
         config, hand_eye = self.context.config, self.context.cell.T_tool_camera
         self._steps = []
         for index, candidate in enumerate(self.board.candidates):
@@ -125,8 +128,6 @@ class CaptureViews(MotionBehaviour):
 
     def make_primitive(self) -> Any:
         """A MoveTo to the next view pose."""
-        from bt_insert.motion.primitives import MoveTo
-
         return MoveTo(self._steps[0].pose, self.context.config)
 
     def update(self) -> Status:
@@ -151,8 +152,6 @@ class CaptureViews(MotionBehaviour):
         return Status.RUNNING
 
     def _start_capture(self, step: _ViewStep) -> Any:
-        from bt_insert.perception.view_capture import crop_hole_view, hole_view_region
-
         camera, config = self.context.cell.camera, self.context.config
         candidate = self.board.candidates[step.candidate]
 
@@ -167,8 +166,6 @@ class CaptureViews(MotionBehaviour):
         return self.context.worker.submit(job)
 
     def _finish(self) -> Status:
-        from bt_insert.perception.view_capture import peg_views_from_camera, peg_views_from_files
-
         peg_config = self.context.config.views.peg
         try:
             if peg_config.source == "files":

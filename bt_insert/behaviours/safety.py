@@ -24,15 +24,13 @@ class ForceGuard(ContextBehaviour):
         """Checks the loop's safety fault, then the latest sample."""
         context = self.context
         sensor = context.cell.ft_sensor
+        latest = sensor.latest()
         event = context.loop.safety_fault
         reason = None if event is None else f"{event.primitive}: {event.reason}"
         if reason is None:
             # The same rules the control loop applies every cycle, here between motions too.
-            reason = safety_violation(
-                sensor.latest(), sensor.is_stale(), context.config, check_force=True
-            )
+            reason = safety_violation(latest, sensor.is_stale(), context.config, check_force=True)
         if reason is None:
-            latest = sensor.latest()
             self.feedback_message = "ok" if latest is None else f"|F|={latest.force_norm:.2f} N"
             return Status.RUNNING
         context.loop.cancel()
