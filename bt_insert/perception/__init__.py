@@ -7,5 +7,5 @@
   image angle to world yaw (image angles are counter-clockwise on screen).
 * :mod:`~bt_insert.perception.view_capture`: cross and angled view poses, hole and peg views.
 * :mod:`~bt_insert.perception.backprojection`, :mod:`~bt_insert.perception.planes`,
-  :mod:`~bt_insert.perception.masks`: the numpy, open3d and OpenCV building blocks.
+  :mod:`~bt_insert.perception.masks`: the numpy and OpenCV building blocks.
 """

@@ -1,7 +1,7 @@
 """Candidate holes in the world frame: position, surface normal, size and image angle.
 
 Depth inside a hole is its floor, or missing, so a hole is placed on the plate: a plane is
-fitted (open3d RANSAC) on a ring of pixels around the mask, and the opening's centroid is
+fitted (seeded RANSAC) on a ring of pixels around the mask, and the opening's centroid is
 the mean of the mask pixels' rays intersected with that plane.
 """
 

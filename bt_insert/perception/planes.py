@@ -1,11 +1,10 @@
-"""Plane fitting: open3d RANSAC for robustness, then least squares on the inliers."""
+"""Plane fitting: seeded RANSAC for robustness, then least squares on the inliers."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 from numpy.typing import NDArray
 
 from bt_insert.errors import InputError
@@ -13,6 +12,7 @@ from bt_insert.errors import InputError
 FloatArray = NDArray[np.float64]
 
 _REFINE_ROUNDS = 20
+_SCORING_POINTS = 4000
 
 
 @dataclass(frozen=True)
@@ -63,37 +63,72 @@ def least_squares_plane(points: FloatArray) -> Plane:
     return Plane(normal, -float(normal @ centre))
 
 
+def ransac_inliers(
+    points: FloatArray, distance_mm: float, iterations: int, rng: np.random.Generator
+) -> NDArray[np.intp]:
+    """Inliers of the best of ``iterations`` random three-point planes.
+
+    Hypotheses are scored on at most ``_SCORING_POINTS`` points drawn from ``rng``, all at
+    once as one matrix product; the first best hypothesis wins, so a seeded generator gives
+    the same inliers every time.
+
+    Args:
+        points: (N, 3) points in mm, N >= 3.
+        distance_mm: Inlier distance.
+        iterations: Number of hypotheses.
+        rng: Source of the samples.
+
+    Returns:
+        Indices of all points within ``distance_mm`` of the best hypothesis.
+
+    Raises:
+        InputError: If every sampled triple is degenerate (the points are collinear).
+    """
+    n = len(points)
+    scoring = (
+        points if n <= _SCORING_POINTS else points[rng.choice(n, _SCORING_POINTS, replace=False)]
+    )
+    triples = points[rng.integers(0, n, size=(iterations, 3))]
+    normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+    lengths = np.linalg.norm(normals, axis=1)
+    valid = lengths > 1e-9
+    if not np.any(valid):
+        raise InputError("cannot fit a plane: the points are collinear")
+    normals = normals[valid] / lengths[valid, None]
+    offsets = -np.einsum("ij,ij->i", normals, triples[valid, 0])
+    counts = (np.abs(scoring @ normals.T + offsets) <= distance_mm).sum(axis=0)
+    best = int(np.argmax(counts))
+    return np.flatnonzero(np.abs(points @ normals[best] + offsets[best]) <= distance_mm)
+
+
 def fit_plane(
     points: FloatArray,
     distance_mm: float,
     iterations: int = 200,
     seed: int = 0,
 ) -> tuple[Plane, NDArray[np.intp]]:
-    """Robust plane: open3d ``segment_plane`` (RANSAC), refined on its inliers.
+    """Robust plane: seeded RANSAC, then least squares iterated on its inliers.
+
+    The RANSAC is our own rather than open3d's ``segment_plane``: open3d 0.20 returns
+    different inlier sets for the same seed, and runs must repeat exactly.
 
     Args:
         points: (N, 3) points in mm, N >= 3.
         distance_mm: RANSAC inlier distance.
         iterations: RANSAC iterations.
-        seed: Seed of open3d's random generator, for repeatable fits.
+        seed: Seed of the hypothesis sampling.
 
     Returns:
         The refined plane and the indices of the points within ``distance_mm`` of it.
 
     Raises:
-        InputError: If fewer than 3 points are given.
+        InputError: If fewer than 3 points are given or they are collinear.
     """
     P = np.asarray(points, dtype=float)
     if len(P) < 3:
         raise InputError(f"a plane needs at least 3 points, got {len(P)}")
-    o3d.utility.random.seed(seed)
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
-    _, inliers = cloud.segment_plane(distance_mm, 3, iterations)
-    indices = np.asarray(inliers, dtype=np.intp)
+    indices = ransac_inliers(P, distance_mm, iterations, np.random.default_rng(seed))
     plane = least_squares_plane(P[indices])
-    # open3d's seeded RANSAC is not repeatable (its inlier sets vary between calls); refining
-    # to a fixed point of "inliers -> least squares" makes the result depend only on the
-    # basin RANSAC lands in, so repeated runs give the same plane.
     for _ in range(_REFINE_ROUNDS):
         refined = np.flatnonzero(np.abs(plane.signed_distance(P)) <= distance_mm)
         if len(refined) < 3 or np.array_equal(refined, indices):
