@@ -721,20 +721,25 @@ def format_summary(result: EpisodeResult) -> str:
     import math
 
     lines = [f"result: {result.outcome.label.replace('_', ' ')} ({result.reason})"]
-    names = (result.ground_truth or {}).get("hole_names")
     for number, attempt in enumerate(result.attempts, start=1):
-        hole = f"hole {attempt.hole_index}"
-        if names is not None and attempt.hole_index < len(names):
-            hole += f" ({names[attempt.hole_index]})"
+        # hole_index counts detections, which need not follow the scene's hole list:
+        # only the simulator's truth below may name a hole.
         lines.append(
-            f"  attempt {number}: {hole}, yaw #{attempt.yaw_rank + 1} "
+            f"  attempt {number}: detected hole {attempt.hole_index}, yaw #{attempt.yaw_rank + 1} "
             f"{math.degrees(attempt.world_yaw):.1f} deg -> {attempt.outcome}"
             + (f": {attempt.reason}" if attempt.reason and attempt.outcome != "inserted" else "")
         )
     for error in result.behaviour_errors:
         lines.append(f"  error in {error.behaviour}: {error.exception}: {error.message}")
     if result.chosen_hole is not None:
-        lines.append(f"chosen hole: {result.chosen_hole}")
+        lines.append(f"chosen hole: detected hole {result.chosen_hole}")
+    truth = result.ground_truth
+    if truth is not None and "peg_hole" in truth:
+        seated = truth.get("inserted_hole")
+        lines.append(
+            f"simulator truth: the peg mates with {truth['peg_hole']}; "
+            + (f"it is inserted in {seated}" if seated else "it is in no hole")
+        )
     lines.append(
         f"time: {result.clock_s:.2f} s on the cell clock, {result.wall_s:.2f} s wall, "
         f"{result.ticks} ticks"
