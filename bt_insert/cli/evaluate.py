@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from bt_insert.cli.help import add_verb
 from bt_insert.errors import Outcome
+
+if TYPE_CHECKING:
+    from bt_insert.eval.backend import Backend
 
 
 def cmd_eval_matching(args: argparse.Namespace) -> int:
@@ -28,22 +32,74 @@ def cmd_eval_matching(args: argparse.Namespace) -> int:
     return 0
 
 
+def backend_from_args(args: argparse.Namespace) -> Backend:
+    """The backend that ``--backend``, ``--address`` and ``--workers`` name.
+
+    A local VLM scorer (``--scorer vlm``) reserves one GPU per Ray worker when the cluster
+    has GPUs.
+
+    Args:
+        args: Parsed arguments of an evaluation verb (see :func:`add_backend_arguments`).
+
+    Returns:
+        The backend, a context manager that releases it.
+    """
+    from bt_insert.eval.backend import make_backend
+
+    return make_backend(
+        args.backend,
+        workers=args.workers,
+        address=args.address,
+        gpus_per_worker=1.0 if getattr(args, "scorer", None) == "vlm" else 0.0,
+    )
+
+
+def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
+    """Adds ``--backend``, ``--address`` and ``--workers`` to an evaluation verb.
+
+    Args:
+        parser: The verb's parser.
+    """
+    from bt_insert.eval.backend import BACKENDS
+
+    parser.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="where episodes run: local processes (default) or a Ray cluster",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster to join (auto, ray://host:port); default: start Ray on this machine",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="episodes run side by side (local default 1; ray default every CPU, "
+        "or every GPU with --scorer vlm)",
+    )
+
+
 def cmd_eval_e2e(args: argparse.Namespace) -> int:
     """``bt-insert eval e2e``: the full tree on every (placement, peg) pair."""
     from bt_insert.config import load_config
     from bt_insert.eval.e2e import format_report, run_e2e
 
-    results, files = run_e2e(
-        Path(args.out),
-        scene=args.scene,
-        placements=args.placements,
-        seed=args.seed,
-        scorer=args.scorer,
-        workers=args.workers,
-        pegs=args.peg,
-        base=load_config(args.config),
-        preset=args.preset,
-    )
+    base = load_config(args.config)
+    with backend_from_args(args) as backend:
+        results, files = run_e2e(
+            Path(args.out),
+            scene=args.scene,
+            placements=args.placements,
+            seed=args.seed,
+            scorer=args.scorer,
+            pegs=args.peg,
+            base=base,
+            preset=args.preset,
+            backend=backend,
+        )
     print(format_report(results))
     for role, path in files.items():
         print(f"{role}: {path}")
@@ -102,6 +158,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         [
             "bt-insert eval e2e --scene nuc-backpanel --placements 12 --seed 0 --out e2e",
             "bt-insert eval e2e --peg hdmi --peg usb-a --workers 2",
+            "bt-insert eval e2e --backend ray --address auto --placements 100",
         ],
     )
     e2e.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
@@ -124,9 +181,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         default=None,
         help="error preset of the simulated cell (default: the configuration's, realistic)",
     )
-    e2e.add_argument(
-        "--workers", type=int, default=1, help="episodes run side by side in processes"
-    )
+    add_backend_arguments(e2e)
     e2e.add_argument("--config", default=None, help="configuration YAML to start from")
     e2e.add_argument("--out", default="eval-e2e", help="output folder")
     e2e.set_defaults(handler=cmd_eval_e2e)

@@ -23,13 +23,23 @@ attempts are attributed to one cause:
 * ``safety``: a safety rule halted motion;
 * ``detection``: no attempt was made at all (no candidate hole survived perception);
 * ``error``: the episode stopped on an error (a device or input fault, or an exception);
-  it is recorded and the benchmark goes on.
+  it is recorded and the benchmark goes on;
+* ``infrastructure``: the worker running the episode died, and died again when the
+  episode was retried (see :mod:`bt_insert.eval.backend`); the episode says nothing about
+  the executive.
 
 Episodes are isolated: whatever one of them raises, it is recorded as an ``error``
 episode with the exception, and ``results.json`` is rewritten after every episode (with
 ``complete: false`` until the last), so a run stopped half way keeps what it measured.
 SIGINT or SIGTERM ends the episode under way (its robot brakes, its files are written)
 and the run stops there with ``stopped`` naming the signal.
+
+Episodes run on a :class:`~bt_insert.eval.backend.Backend`: in this process, a local
+process pool (``--workers``) or Ray actors (``--backend ray``). Each one is an
+:class:`~bt_insert.eval.backend.EpisodeJob` (:func:`episode_job`) run by
+:func:`run_episode_job`, which returns the judged episode and its files; the driver
+writes the files under ``--out``. Sweeps and fault campaigns run their episodes through
+the same two functions, so every backend serves them too.
 
 Every episode also carries its error budget (:meth:`bt_insert.sim.cell.SimGroundTruth.
 error_budget`: localisation, yaw and in-hand estimate errors, the insertion offset, the
@@ -42,12 +52,10 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -57,13 +65,23 @@ from tqdm import tqdm
 
 from bt_insert.config import SIM_PRESETS, Config, with_overrides
 from bt_insert.errors import DeviceError, InputError, Outcome, SafetyAbort
+from bt_insert.eval.backend import Backend, EpisodeJob, EpisodeResult, LocalBackend, run_in_scratch
 from bt_insert.output_dir import OutputLock, prepare_dir, write_text
 from bt_insert.records import AttemptRecord
 from bt_insert.sim.errors import noise_profile
 from bt_insert.sim.scene import Scene
 from bt_insert.sim.scene_file import load_scene
 
-CAUSES = ("identification", "yaw", "spiral", "false_success", "safety", "detection", "error")
+CAUSES = (
+    "identification",
+    "yaw",
+    "spiral",
+    "false_success",
+    "safety",
+    "detection",
+    "error",
+    "infrastructure",
+)
 YAW_TOLERANCE_DEG = 20.0
 """A yaw this close to a mating yaw counts as right: rotation hypotheses are 90 degrees apart."""
 HOLE_REACH_MARGIN_MM = 5.0
@@ -412,25 +430,58 @@ def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
     )
 
 
-def _run_placement_in_worker(
-    group: list[tuple[dict[str, Any], EpisodeSpec, str]],
-) -> list[tuple[int, EpisodeSummary]]:
-    # One placement's episodes in order; an episode that raises costs only itself.
-    done = []
-    for job in group:
-        try:
-            done.append(_run_in_worker(job))
-        except Exception as error:
-            done.append((job[1].index, _lost_episode(job[1], error, "the episode failed")))
-    return done
+def episode_job(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeJob:
+    """The backend job of one episode.
+
+    Args:
+        config: The episode's configuration (see :func:`episode_config`).
+        spec: The episode.
+        out_dir: The run's output folder (the episode's files go to
+            ``episodes/<spec.folder>`` under it).
+
+    Returns:
+        The job, plain data: the configuration as JSON, the spec as the payload.
+    """
+    key = f"episodes/{spec.folder}"
+    return EpisodeJob(
+        index=spec.index,
+        key=key,
+        config=config.model_dump(mode="json"),
+        seed=spec.seed,
+        group=spec.placement,
+        destination=str(out_dir / key),
+        payload={"placement": spec.placement, "peg": spec.peg},
+    )
 
 
-def _run_in_worker(job: tuple[dict[str, Any], EpisodeSpec, str]) -> tuple[int, EpisodeSummary]:
-    # Configurations cross the process boundary as plain data and are revalidated here.
+def run_episode_job(job: EpisodeJob) -> EpisodeResult:
+    """Runs and judges one episode job wherever the backend put it.
+
+    The episode runs in a scratch folder; its files come back with the judged episode.
+
+    Args:
+        job: A job from :func:`episode_job`.
+
+    Returns:
+        The :class:`EpisodeSummary` and the episode's files.
+    """
     from bt_insert.config import config_from_dict
 
-    data, spec, folder = job
-    return spec.index, run_one(config_from_dict(data, "eval e2e"), spec, Path(folder))
+    config = config_from_dict(job.config, "eval e2e")
+    spec = job_spec(job)
+    return run_in_scratch(job, lambda folder: run_one(config, spec, folder))
+
+
+def job_spec(job: EpisodeJob) -> EpisodeSpec:
+    """The episode spec a job from :func:`episode_job` carries.
+
+    Args:
+        job: The job.
+
+    Returns:
+        The spec.
+    """
+    return EpisodeSpec(job.index, int(job.payload["placement"]), job.seed, str(job.payload["peg"]))
 
 
 def summarise(episodes: Sequence[EpisodeSummary]) -> dict[str, Any]:
@@ -566,6 +617,7 @@ def format_report(results: dict[str, Any]) -> str:
     lines.append(
         f"mean simulated time per insertion: {results['mean_sim_time_s']:.2f} s; "
         f"wall {results['run']['wall_s']:.1f} s with {results['run']['workers']} worker(s)"
+        f" on the {results['run'].get('backend', 'local')} backend"
     )
     return "\n".join(lines)
 
@@ -582,10 +634,12 @@ def run_e2e(
     base: Config | None = None,
     preset: str | None = None,
     progress: bool = True,
+    backend: Backend | None = None,
 ) -> tuple[dict[str, Any], dict[str, Path]]:
     """The ``bt-insert eval e2e`` command: run every episode, judge, write results and figures.
 
-    Episodes are independent and seeded, so the results do not depend on ``workers``.
+    Episodes are independent and seeded, so the results depend neither on ``workers`` nor
+    on the backend.
 
     Args:
         out_dir: Output folder: ``results.json``, the figures, one sub-folder per episode.
@@ -593,12 +647,13 @@ def run_e2e(
         placements: Number of random plate placements.
         seed: Run seed (placement seeds derive from it).
         scorer: ``default``, ``vlm`` or ``remote``.
-        workers: Processes running episodes side by side.
+        workers: Processes running episodes side by side (when ``backend`` is None).
         pegs: Pegs to hold; every hole of the scene when None.
         base: Configuration to start from; defaults when None.
         preset: ``sim.preset`` of every episode (``ideal``, ``realistic``, ``harsh``); the
             base configuration's (``realistic`` by default) when None.
         progress: Show a progress bar on stderr.
+        backend: Where the episodes run (left open); a local pool of ``workers`` when None.
 
     Returns:
         The results dictionary and the files written by role.
@@ -612,17 +667,16 @@ def run_e2e(
         plot_success_by_connector,
     )
 
-    if workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}")
     if scorer not in ("default", "vlm", "remote"):
         raise InputError(f"--scorer: unknown scorer {scorer!r}, expected default, vlm or remote")
     if preset is not None and preset not in SIM_PRESETS:
         raise InputError(f"--preset: unknown preset {preset!r}, expected {', '.join(SIM_PRESETS)}")
+    backend = backend or LocalBackend(workers)
     base = base or Config()
     out = prepare_dir(Path(out_dir), role="--out")
     specs = episode_specs(scene, placements, seed, pegs)
     configs = [episode_config(base, scene, spec, scorer, preset) for spec in specs]
-    folders = [out / "episodes" / spec.folder for spec in specs]
+    jobs = [episode_job(c, s, out) for c, s in zip(configs, specs, strict=True)]
     wall0 = time.perf_counter()
     episodes: list[EpisodeSummary | None] = [None] * len(specs)
     header = {
@@ -633,15 +687,9 @@ def run_e2e(
         "preset": configs[0].sim.preset,
         "noise": noise_profile(configs[0].sim).name,
     }
+    run = backend.describe()
     files: dict[str, Path] = {"results": out / "results.json"}
     stopped: str | None = None
-
-    def record(index: int, summary: EpisodeSummary) -> None:
-        nonlocal stopped
-        episodes[index] = summary
-        if summary.outcome == "interrupted" and stopped is None:
-            stopped = "SIGTERM" if summary.exit_code == Outcome.TERMINATED else "SIGINT"
-        _write_results(files["results"], header, episodes, workers, wall0, stopped)
 
     with (
         OutputLock(out),
@@ -649,24 +697,29 @@ def run_e2e(
             total=len(specs), desc="e2e", unit="episode", file=sys.stderr, disable=not progress
         ) as bar,
     ):
-        if workers == 1:
-            for spec, config, folder in zip(specs, configs, folders, strict=True):
-                bar.set_postfix_str(spec.folder)
-                try:
-                    summary = run_one(config, spec, folder)
-                except Exception as error:
-                    summary = _lost_episode(spec, error, "judging the episode failed")
-                record(spec.index, summary)
-                bar.update(1)
-                if stopped is not None:
-                    break
-        else:
-            jobs = [
-                (c.model_dump(mode="json"), s, str(f))
-                for c, s, f in zip(configs, specs, folders, strict=True)
-            ]
-            _run_in_processes(jobs, min(workers, len(jobs)), record, bar.update)
-        results = _write_results(files["results"], header, episodes, workers, wall0, stopped)
+
+        def record(job: EpisodeJob, summary: EpisodeSummary) -> None:
+            nonlocal stopped
+            episodes[job.index] = summary
+            if summary.outcome == "interrupted" and stopped is None:
+                stopped = "SIGTERM" if summary.exit_code == Outcome.TERMINATED else "SIGINT"
+            _write_results(files["results"], header, episodes, run, wall0, stopped)
+            bar.set_postfix_str(job.key.rsplit("/", 1)[-1])
+            bar.update(1)
+
+        def lost(job: EpisodeJob, reason: str, infrastructure: bool) -> None:
+            cause = "infrastructure" if infrastructure else "error"
+            record(job, _lost_episode(job_spec(job), reason, cause))
+
+        try:
+            backend.run(
+                run_episode_job, jobs, out, record, lost, should_stop=lambda: stopped is not None
+            )
+        except KeyboardInterrupt:
+            # Episodes on other processes or machines do not see the signal: the driver
+            # stops, and results.json keeps the episodes that finished.
+            stopped = "SIGINT"
+        results = _write_results(files["results"], header, episodes, run, wall0, stopped)
     per = results["per_connector"]
     files["success_by_connector"] = plot_success_by_connector(
         {k: v["first_attempt"] for k, v in per.items()},
@@ -689,7 +742,7 @@ def _write_results(
     path: Path,
     header: dict[str, Any],
     episodes: Sequence[EpisodeSummary | None],
-    workers: int,
+    run: dict[str, Any],
     wall0: float,
     stopped: str | None,
 ) -> dict[str, Any]:
@@ -703,48 +756,13 @@ def _write_results(
         "stopped": stopped,
         **summarise(judged),
         "episodes": [e.to_dict() for e in judged],
-        "run": {"workers": workers, "wall_s": round(time.perf_counter() - wall0, 2)},
+        "run": {**run, "wall_s": round(time.perf_counter() - wall0, 2)},
     }
     write_text(path, json.dumps(results, indent=2))
     return results
 
 
-def _run_in_processes(
-    jobs: list[tuple[dict[str, Any], EpisodeSpec, str]],
-    workers: int,
-    record: Callable[[int, EpisodeSummary], None],
-    advance: Callable[[int], object],
-) -> None:
-    """Runs episodes in spawned processes; a process that dies costs only its episodes.
-
-    A placement's episodes run in one process, one after the other: its pegs share the
-    scene and the overview, which the process then builds and ray-casts once.
-    """
-    placements: dict[int, list[tuple[dict[str, Any], EpisodeSpec, str]]] = {}
-    for job in jobs:
-        placements.setdefault(job[1].placement, []).append(job)
-    # Spawned workers: the parent may hold threads (py_trees, CAN) that fork would copy.
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context) as pool:
-        futures: dict[Future[list[tuple[int, EpisodeSummary]]], list[EpisodeSpec]] = {
-            pool.submit(_run_placement_in_worker, group): [job[1] for job in group]
-            for group in placements.values()
-        }
-        for future in as_completed(futures):
-            specs = futures[future]
-            try:
-                done = future.result()
-            except Exception as error:
-                done = [
-                    (spec.index, _lost_episode(spec, error, "worker process failed"))
-                    for spec in specs
-                ]
-            for index, summary in done:
-                record(index, summary)
-            advance(len(done))
-
-
-def _lost_episode(spec: EpisodeSpec, error: BaseException, what: str) -> EpisodeSummary:
+def _lost_episode(spec: EpisodeSpec, reason: str, cause: str) -> EpisodeSummary:
     """The record of an episode that produced no summary of its own."""
     return EpisodeSummary(
         placement=spec.placement,
@@ -754,9 +772,9 @@ def _lost_episode(spec: EpisodeSpec, error: BaseException, what: str) -> Episode
         success=False,
         first_attempt=False,
         attempts=[],
-        first_cause="error",
-        final_cause="error",
+        first_cause=cause,
+        final_cause=cause,
         clock_s=0.0,
-        reason=f"{what}: {type(error).__name__}: {error}",
+        reason=reason,
         exit_code=int(Outcome.ERROR),
     )
