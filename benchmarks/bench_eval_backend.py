@@ -3,7 +3,9 @@
 The same episodes (two nuc-backpanel placements, every hole's peg, the realistic preset,
 the default scorer) run through :func:`bt_insert.eval.e2e.run_e2e` twice per round: on the
 local backend with two spawned worker processes (the baseline: what ``--workers 2`` does)
-and on the Ray backend with two actors on a Ray instance started here with two CPUs. Each
+and on the Ray backend with two actors on a Ray instance that the backend starts here
+with two CPUs (its workers at nice 0, as the pool's processes: Ray's default of 15 loses
+half the CPU to any other load on a shared machine). Each
 figure is the episodes divided by the wall time of the whole ``run_e2e`` call: starting
 the workers (processes or actors), every episode, shipping the files back, writing
 ``results.json`` and the figures. Starting Ray itself (``ray.init``) is timed on its own,
@@ -25,8 +27,6 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
-
-import ray
 
 from bt_insert.eval.backend import LocalBackend, RayBackend
 from bt_insert.eval.e2e import run_e2e
@@ -50,30 +50,25 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=1)
     args = parser.parse_args()
     start = time.perf_counter()
-    ray.init(num_cpus=WORKERS, include_dashboard=False, configure_logging=False)
+    on_ray_backend = RayBackend(workers=WORKERS)
     ray_init_s = time.perf_counter() - start
     local_s: list[float] = []
     ray_s: list[float] = []
     n = 0
-    try:
-        with tempfile.TemporaryDirectory() as scratch:
-            for round_ in range(args.rounds):
-                local_time, local = _timed_run(
-                    LocalBackend(WORKERS), Path(scratch) / f"local{round_}"
-                )
-                ray_time, on_ray = _timed_run(RayBackend(), Path(scratch) / f"ray{round_}")
-                if _episodes(local) != _episodes(on_ray):
-                    raise SystemExit("the backends gave different episodes")
-                n = local["n_episodes"]
-                local_s.append(local_time)
-                ray_s.append(ray_time)
-                print(
-                    f"round {round_}: {n} episodes, local pool {local_time:.1f} s, "
-                    f"ray {ray_time:.1f} s",
-                    flush=True,
-                )
-    finally:
-        ray.shutdown()
+    with on_ray_backend, tempfile.TemporaryDirectory() as scratch:
+        for round_ in range(args.rounds):
+            local_time, local = _timed_run(LocalBackend(WORKERS), Path(scratch) / f"local{round_}")
+            ray_time, on_ray = _timed_run(on_ray_backend, Path(scratch) / f"ray{round_}")
+            if _episodes(local) != _episodes(on_ray):
+                raise SystemExit("the backends gave different episodes")
+            n = local["n_episodes"]
+            local_s.append(local_time)
+            ray_s.append(ray_time)
+            print(
+                f"round {round_}: {n} episodes, local pool {local_time:.1f} s, "
+                f"ray {ray_time:.1f} s",
+                flush=True,
+            )
     local_rate = n / min(local_s)
     ray_rate = n / min(ray_s)
     ratio = ray_rate / local_rate

@@ -51,9 +51,9 @@ class EpisodeJob:
     """One episode to run, as plain data.
 
     Attributes:
-        index: Position in the run; results are reported with it.
+        index: The caller's number of the episode.
         key: The episode's folder relative to the run's output folder
-            (``episodes/p00-hdmi``).
+            (``episodes/p00-hdmi``); unique in a run.
         config: The episode's configuration as JSON data (``Config.model_dump(mode="json")``),
             validated again where it runs.
         seed: The episode's ``sim.seed``.
@@ -254,7 +254,7 @@ def _failure(error: BaseException) -> str:
 
 def run_group(
     function: JobFunction, jobs: Sequence[EpisodeJob]
-) -> list[tuple[int, EpisodeResult | None, str | None]]:
+) -> list[tuple[str, EpisodeResult | None, str | None]]:
     """Runs a group's jobs in order in this process (the local pool's unit of work).
 
     Args:
@@ -262,14 +262,14 @@ def run_group(
         jobs: The group.
 
     Returns:
-        Per job its index and either its result or the reason it failed.
+        Per job its key and either its result or the reason it failed.
     """
-    done: list[tuple[int, EpisodeResult | None, str | None]] = []
+    done: list[tuple[str, EpisodeResult | None, str | None]] = []
     for job in jobs:
         try:
-            done.append((job.index, function(job), None))
+            done.append((job.key, function(job), None))
         except Exception as error:
-            done.append((job.index, None, _failure(error)))
+            done.append((job.key, None, _failure(error)))
     return done
 
 
@@ -340,7 +340,7 @@ class LocalBackend(Backend):
         # Spawned workers: the parent may hold threads (py_trees, CAN) that fork would copy.
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=context) as pool:
-            pending: dict[Future[list[tuple[int, EpisodeResult | None, str | None]]], int] = {
+            pending: dict[Future[list[tuple[str, EpisodeResult | None, str | None]]], int] = {
                 pool.submit(run_group, function, group): n for n, group in enumerate(groups)
             }
             while pending:
@@ -353,13 +353,13 @@ class LocalBackend(Backend):
                         broken.append(group)
                         continue
                     except Exception as error:
-                        done = [(job.index, None, _failure(error)) for job in group]
-                    by_index = {job.index: job for job in group}
-                    for index, result, reason in done:
+                        done = [(job.key, None, _failure(error)) for job in group]
+                    by_key = {job.key: job for job in group}
+                    for key, result, reason in done:
                         if result is None:
-                            on_lost(by_index[index], reason or "the episode failed", False)
+                            on_lost(by_key[key], reason or "the episode failed", False)
                         else:
-                            _deliver(out_dir, by_index[index], result, on_result)
+                            _deliver(out_dir, by_key[key], result, on_result)
         return broken
 
 
@@ -421,6 +421,9 @@ class RayBackend(Backend):
                     include_dashboard=False,
                     configure_logging=False,
                     log_to_driver=False,
+                    # Ray starts workers at nice 15; a Ray started for this evaluation
+                    # alone runs them at the local pool's priority (a cluster keeps its own).
+                    _system_config={"worker_niceness": 0} if address is None else None,
                 )
             except (ConnectionError, RuntimeError, ValueError) as error:
                 raise InputError(f"--address {address}: cannot connect to Ray: {error}") from None
@@ -476,7 +479,7 @@ class RayBackend(Backend):
         idle = list(range(len(actors)))
         pending: dict[Any, tuple[int, EpisodeJob]] = {}
         unfinished: dict[int, list[EpisodeJob]] = {}
-        deaths: Counter[int] = Counter()
+        deaths: Counter[str] = Counter()
         stopping = False
 
         def finish(slot: int, job: EpisodeJob, answer: tuple[EpisodeResult | None, str]) -> None:
@@ -505,8 +508,8 @@ class RayBackend(Backend):
             left = unfinished.pop(slot, [])
             if left:
                 culprit = left[0]
-                deaths[culprit.index] += 1
-                if deaths[culprit.index] >= 2:
+                deaths[culprit.key] += 1
+                if deaths[culprit.key] >= 2:
                     reason = f"infrastructure: its worker died twice ({type(error).__name__})"
                     on_lost(culprit, reason, True)
                     left = left[1:]

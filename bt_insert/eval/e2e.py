@@ -52,10 +52,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -430,28 +431,84 @@ def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
     )
 
 
-def episode_job(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeJob:
+def episode_job(
+    config: Config, spec: EpisodeSpec, folder: Path, root: Path, group: int | None = None
+) -> EpisodeJob:
     """The backend job of one episode.
 
     Args:
         config: The episode's configuration (see :func:`episode_config`).
         spec: The episode.
-        out_dir: The run's output folder (the episode's files go to
-            ``episodes/<spec.folder>`` under it).
+        folder: Where the episode's files go (absolute).
+        root: The run's output folder, which holds ``folder``.
+        group: Jobs of one group run on one worker in order; the placement when None.
 
     Returns:
         The job, plain data: the configuration as JSON, the spec as the payload.
     """
-    key = f"episodes/{spec.folder}"
     return EpisodeJob(
         index=spec.index,
-        key=key,
+        key=folder.relative_to(root).as_posix(),
         config=config.model_dump(mode="json"),
         seed=spec.seed,
-        group=spec.placement,
-        destination=str(out_dir / key),
+        group=spec.placement if group is None else group,
+        destination=str(folder),
         payload={"placement": spec.placement, "peg": spec.peg},
     )
+
+
+def run_episode_jobs(
+    episodes: Sequence[tuple[Config, EpisodeSpec, Path]],
+    backend: Backend | int,
+    record: Callable[[int, EpisodeSummary], None],
+    bar: tqdm[Any] | None = None,
+    stop: Callable[[], bool] = lambda: False,
+) -> None:
+    """Runs and judges episodes on a backend; every evaluation that runs episodes does so here.
+
+    A placement's episodes that share a folder of episodes run on one worker, in order.
+    Each episode's files are written to its folder as it finishes, then ``record`` is
+    called; an episode whose worker died twice is recorded as an ``infrastructure``
+    failure, one whose judging raised as an ``error``.
+
+    Args:
+        episodes: Configuration, spec and files folder (absolute) of each episode; the
+            folders are distinct.
+        backend: Where they run; a number of local worker processes (1: this process).
+        record: Called with ``(spec.index, summary)`` as each episode is judged.
+        bar: Progress bar advanced per episode (its postfix names the last one done).
+        stop: Asked after each episode: True starts no more.
+    """
+    if not episodes:
+        return
+    runner = LocalBackend(backend) if isinstance(backend, int) else backend
+    folders = [folder.absolute() for _, _, folder in episodes]
+    root = Path(os.path.commonpath([folder.parent for folder in folders]))
+    groups: dict[tuple[Path, int], int] = {}
+    jobs = [
+        episode_job(
+            config,
+            spec,
+            folder,
+            root,
+            groups.setdefault((folder.parent, spec.placement), len(groups)),
+        )
+        for (config, spec, _), folder in zip(episodes, folders, strict=True)
+    ]
+
+    def done(job: EpisodeJob, summary: EpisodeSummary) -> None:
+        record(job.index, summary)
+        if bar is not None:
+            bar.set_postfix_str(job.key.rsplit("/", 1)[-1])
+            bar.update(1)
+
+    def lost(job: EpisodeJob, reason: str, infrastructure: bool) -> None:
+        done(
+            job,
+            _lost_episode(job_spec(job), reason, "infrastructure" if infrastructure else "error"),
+        )
+
+    runner.run(run_episode_job, jobs, root, done, lost, should_stop=stop)
 
 
 def run_episode_job(job: EpisodeJob) -> EpisodeResult:
@@ -676,7 +733,7 @@ def run_e2e(
     out = prepare_dir(Path(out_dir), role="--out")
     specs = episode_specs(scene, placements, seed, pegs)
     configs = [episode_config(base, scene, spec, scorer, preset) for spec in specs]
-    jobs = [episode_job(c, s, out) for c, s in zip(configs, specs, strict=True)]
+    folders = [out / "episodes" / spec.folder for spec in specs]
     wall0 = time.perf_counter()
     episodes: list[EpisodeSummary | None] = [None] * len(specs)
     header = {
@@ -691,29 +748,26 @@ def run_e2e(
     files: dict[str, Path] = {"results": out / "results.json"}
     stopped: str | None = None
 
+    def record(index: int, summary: EpisodeSummary) -> None:
+        nonlocal stopped
+        episodes[index] = summary
+        if summary.outcome == "interrupted" and stopped is None:
+            stopped = "SIGTERM" if summary.exit_code == Outcome.TERMINATED else "SIGINT"
+        _write_results(files["results"], header, episodes, run, wall0, stopped)
+
     with (
         OutputLock(out),
         tqdm(
             total=len(specs), desc="e2e", unit="episode", file=sys.stderr, disable=not progress
         ) as bar,
     ):
-
-        def record(job: EpisodeJob, summary: EpisodeSummary) -> None:
-            nonlocal stopped
-            episodes[job.index] = summary
-            if summary.outcome == "interrupted" and stopped is None:
-                stopped = "SIGTERM" if summary.exit_code == Outcome.TERMINATED else "SIGINT"
-            _write_results(files["results"], header, episodes, run, wall0, stopped)
-            bar.set_postfix_str(job.key.rsplit("/", 1)[-1])
-            bar.update(1)
-
-        def lost(job: EpisodeJob, reason: str, infrastructure: bool) -> None:
-            cause = "infrastructure" if infrastructure else "error"
-            record(job, _lost_episode(job_spec(job), reason, cause))
-
         try:
-            backend.run(
-                run_episode_job, jobs, out, record, lost, should_stop=lambda: stopped is not None
+            run_episode_jobs(
+                list(zip(configs, specs, folders, strict=True)),
+                backend,
+                record,
+                bar,
+                lambda: stopped is not None,
             )
         except KeyboardInterrupt:
             # Episodes on other processes or machines do not see the signal: the driver
