@@ -155,20 +155,17 @@ def _comparable(value: Any) -> Any:
 
 @pytest.mark.slow
 def test_ray_gives_the_episodes_of_the_local_backend(local_ray: Any, tmp_path: Path) -> None:
+    from bt_insert.cli import main
     from bt_insert.eval.e2e import run_e2e
 
-    runs = {}
-    for name in ("local", "ray"):
-        with make_backend(name) as backend:
-            runs[name] = run_e2e(
-                tmp_path / name,
-                placements=1,
-                seed=4,
-                pegs=["usb-c", "dc-jack"],
-                progress=False,
-                backend=backend,
-            )
-    (local, local_files), (ray_results, ray_files) = runs["local"], runs["ray"]
+    # The Ray leg goes through the command line, which joins the Ray instance running here.
+    episodes = ["--placements", "1", "--seed", "4", "--peg", "usb-c", "--peg", "dc-jack"]
+    assert main(["eval", "e2e", *episodes, "--backend", "ray", "--out", str(tmp_path / "ray")]) == 0
+    ray_files = {"results": tmp_path / "ray" / "results.json"}
+    ray_results = json.loads(ray_files["results"].read_text())
+    local, local_files = run_e2e(
+        tmp_path / "local", placements=1, seed=4, pegs=["usb-c", "dc-jack"], progress=False
+    )
     assert ray_results["run"]["backend"] == "ray" and ray_results["complete"]
     assert _comparable(ray_results["episodes"]) == _comparable(local["episodes"])
     drop = ("run",)
@@ -185,5 +182,11 @@ def test_ray_gives_the_episodes_of_the_local_backend(local_ray: Any, tmp_path: P
         assert _comparable(summary) == _comparable(json.loads(written["summary.json"])) | {
             "files": _comparable(summary["files"])
         }
-    assert json.loads(ray_files["results"].read_text()) == ray_results
-    assert local_files["results"].is_file()
+    assert ray_results["run"]["workers"] == 2 and local_files["results"].is_file()
+
+
+def test_the_command_line_checks_the_backend_options(capsys: pytest.CaptureFixture[str]) -> None:
+    from bt_insert.cli import main
+
+    assert main(["eval", "e2e", "--address", "auto", "--out", "/nonexistent/x"]) == 2
+    assert "--address needs --backend ray" in capsys.readouterr().err

@@ -44,6 +44,8 @@ from bt_insert.errors import InputError
 from bt_insert.output_dir import LOCK_NAME, sub_dir, write_bytes
 
 BACKENDS = ("local", "ray")
+DEATH_REPORT_TIMEOUT_S = 60.0
+"""How long the calls queued on a dead Ray actor may take to report their fate."""
 
 
 @dataclass(frozen=True)
@@ -495,13 +497,14 @@ class RayBackend(Backend):
             stopping = stopping or should_stop()
 
         def died(slot: int, error: BaseException) -> None:
-            # The actor's results that were ready before it died still count.
+            # The actor's results from before it died still count. Its calls all resolve now
+            # (a value or the death), but not necessarily in order, nor all at once.
             for ref, (owner, job) in list(pending.items()):
                 if owner != slot:
                     continue
                 del pending[ref]
                 try:
-                    answer = ray.get(ref, timeout=0)
+                    answer = ray.get(ref, timeout=DEATH_REPORT_TIMEOUT_S)
                 except Exception:
                     continue
                 finish(slot, job, answer)
