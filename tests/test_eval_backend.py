@@ -144,6 +144,19 @@ def test_a_dying_ray_worker_is_retried_once(local_ray: Any, tmp_path: Path) -> N
     _check_deaths(done, lost, tmp_path / "out")
 
 
+@pytest.mark.slow
+def test_a_model_on_a_cluster_without_gpus_loads_once_per_node(
+    local_ray: Any, tmp_path: Path
+) -> None:
+    with pytest.warns(UserWarning, match="one worker per node"):
+        backend = make_backend("ray", gpus_per_worker=1.0)
+    # This Ray instance is one node of 2 CPUs: one actor takes both.
+    assert backend.workers == 1 and backend.describe()["gpus_per_worker"] == 0.0
+    jobs = [EpisodeJob(n, f"episodes/e{n}", {}, n, group=n) for n in range(2)]
+    done, lost = _run(backend, jobs, tmp_path)
+    assert sorted(done) == [0, 1] and not lost
+
+
 def _comparable(value: Any) -> Any:
     # Everything but wall-clock durations (and the per-phase CPU profile) must repeat.
     if isinstance(value, dict):

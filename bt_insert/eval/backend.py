@@ -396,10 +396,10 @@ class RayBackend(Backend):
         address: ``--address``: ``auto``, ``ray://host:port`` or a head node's
             ``host:port``; None starts a Ray instance on this machine (unless this process
             is connected already, as in tests).
-        workers: Actors; None uses every CPU of the cluster (every GPU when
-            ``gpus_per_worker`` is set and the cluster has GPUs).
-        gpus_per_worker: GPUs each actor reserves (1 for a local VLM); ignored on a
-            cluster without GPUs, where the model runs on the CPU.
+        workers: At most this many actors. There is one per CPU of the cluster; with
+            ``gpus_per_worker`` one per GPU, or on a cluster without GPUs one per node
+            that takes all of the node's CPUs (a model per CPU would not fit in memory).
+        gpus_per_worker: GPUs each actor reserves (1 for a local VLM).
 
     Raises:
         InputError: If ray is missing, the cluster cannot be reached, or ``workers < 1``.
@@ -430,34 +430,59 @@ class RayBackend(Backend):
             except (ConnectionError, RuntimeError, ValueError) as error:
                 raise InputError(f"--address {address}: cannot connect to Ray: {error}") from None
             self._started = True
+        self._slots = self._actor_options(ray, workers, gpus_per_worker)
+        self._actor_class = ray.remote(max_restarts=0)(_EpisodeRunner)
+
+    @staticmethod
+    def _actor_options(
+        ray: Any, workers: int | None, gpus_per_worker: float
+    ) -> list[dict[str, Any]]:
+        """The Ray options of each actor: one per CPU, per GPU, or per node for a CPU model."""
         resources = ray.cluster_resources()
-        cpus = max(1, int(resources.get("CPU", 1)))
         gpus = float(resources.get("GPU", 0.0))
-        self._gpus = gpus_per_worker if gpus_per_worker > 0 and gpus > 0 else 0.0
-        slots = int(gpus // self._gpus) if self._gpus else cpus
-        if self._gpus and slots < 1:
-            raise InputError(f"--backend ray: the cluster has {gpus} GPU(s), below one worker's")
-        self._workers = min(workers, slots) if workers is not None else slots
-        if self._gpus == 0 and gpus_per_worker > 0:
+        if gpus_per_worker > 0 and gpus > 0:
+            slots = int(gpus // gpus_per_worker)
+            if slots < 1:
+                raise InputError(
+                    f"--backend ray: the cluster has {gpus} GPU(s), below one worker's"
+                )
+            options: list[dict[str, Any]] = [{"num_cpus": 1, "num_gpus": gpus_per_worker}] * slots
+        elif gpus_per_worker > 0:
+            from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+            # No GPU: one model per node, on all of its CPUs, not one copy per CPU.
             warnings.warn(
-                "--backend ray: the cluster has no GPU; the scorer's model runs on the CPU",
-                stacklevel=2,
+                "--backend ray: the cluster has no GPU; one worker per node runs the "
+                "scorer's model on the node's CPUs",
+                stacklevel=3,
             )
+            options = [
+                {
+                    "num_cpus": node["Resources"]["CPU"],
+                    "scheduling_strategy": NodeAffinitySchedulingStrategy(
+                        node["NodeID"], soft=True
+                    ),
+                }
+                for node in ray.nodes()
+                if node.get("Alive") and node.get("Resources", {}).get("CPU")
+            ]
+        else:
+            options = [{"num_cpus": 1}] * max(1, int(resources.get("CPU", 1)))
+        return options[:workers] if workers is not None else options
 
     @property
     def workers(self) -> int:
-        return self._workers
+        return len(self._slots)
 
     def describe(self) -> dict[str, Any]:
         return {
             **super().describe(),
             "address": self._address,
-            "gpus_per_worker": self._gpus,
+            "gpus_per_worker": float(self._slots[0].get("num_gpus", 0.0)) if self._slots else 0.0,
         }
 
-    def _new_actor(self) -> Any:
-        remote = self._ray.remote(num_cpus=1, num_gpus=self._gpus, max_restarts=0)
-        return remote(_EpisodeRunner).remote()
+    def _new_actor(self, slot: int) -> Any:
+        return self._actor_class.options(**self._slots[slot]).remote()
 
     def run(
         self,
@@ -477,7 +502,7 @@ class RayBackend(Backend):
             ray.exceptions.OwnerDiedError,
         )
         queue = deque(groups_in_order(jobs))
-        actors = [self._new_actor() for _ in range(min(self._workers, len(queue)))]
+        actors = [self._new_actor(slot) for slot in range(min(self.workers, len(queue)))]
         idle = list(range(len(actors)))
         pending: dict[Any, tuple[int, EpisodeJob]] = {}
         unfinished: dict[int, list[EpisodeJob]] = {}
@@ -519,7 +544,7 @@ class RayBackend(Backend):
             if left:
                 queue.appendleft(left)
             ray.kill(actors[slot])
-            actors[slot] = self._new_actor()
+            actors[slot] = self._new_actor(slot)
             if slot not in idle:
                 idle.append(slot)
 
