@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,8 @@ def dying_job(job: EpisodeJob) -> EpisodeResult:
         os._exit(17)
     if die == "raise":
         raise ValueError("a bug in the episode")
+    if die == "terminate":
+        os.kill(int(job.payload["driver"]), signal.SIGTERM)
     return EpisodeResult(job.index, {"key": job.key}, {"notes/seen.txt": job.key.encode()})
 
 
@@ -155,6 +158,23 @@ def test_a_model_on_a_cluster_without_gpus_loads_once_per_node(
     jobs = [EpisodeJob(n, f"episodes/e{n}", {}, n, group=n) for n in range(2)]
     done, lost = _run(backend, jobs, tmp_path)
     assert sorted(done) == [0, 1] and not lost
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_ray_driver_and_is_reported(local_ray: Any, tmp_path: Path) -> None:
+    from bt_insert.errors import Outcome
+
+    jobs = [
+        EpisodeJob(n, f"episodes/e{n}", {}, n, group=n, payload={"die": die, "driver": os.getpid()})
+        for n, die in enumerate(["terminate", None, None, None])
+    ]
+    done: list[int] = []
+    before = signal.getsignal(signal.SIGTERM)
+    outcome = make_backend("ray").run(
+        dying_job, jobs, tmp_path, lambda job, _: done.append(job.index), lambda *_: None
+    )
+    assert outcome == Outcome.TERMINATED and len(done) < len(jobs)
+    assert signal.getsignal(signal.SIGTERM) == before
 
 
 def _comparable(value: Any) -> Any:

@@ -40,12 +40,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bt_insert.errors import InputError
+from bt_insert.errors import InputError, Outcome
+from bt_insert.interrupts import StopRequests
 from bt_insert.output_dir import LOCK_NAME, sub_dir, write_bytes
 
 BACKENDS = ("local", "ray")
 DEATH_REPORT_TIMEOUT_S = 60.0
 """How long the calls queued on a dead Ray actor may take to report their fate."""
+STOP_POLL_S = 0.5
+"""How often the Ray driver looks for SIGINT or SIGTERM while it waits for results."""
 
 
 @dataclass(frozen=True)
@@ -215,7 +218,7 @@ class Backend(ABC):
         on_result: ResultHandler,
         on_lost: LossHandler,
         should_stop: Callable[[], bool] = lambda: False,
-    ) -> None:
+    ) -> Outcome | None:
         """Runs every job; writes each one's files under ``out_dir`` as it finishes.
 
         Args:
@@ -227,6 +230,10 @@ class Backend(ABC):
             on_lost: Called with the job, the reason and True when the infrastructure lost
                 the episode (its worker died twice), False when the job function raised.
             should_stop: Asked after every result; True stops starting new episodes.
+
+        Returns:
+            ``INTERRUPTED`` or ``TERMINATED`` when SIGINT or SIGTERM stopped the driver
+            (the episodes under way on other machines are abandoned), else None.
         """
 
     def describe(self) -> dict[str, Any]:
@@ -304,7 +311,7 @@ class LocalBackend(Backend):
         on_result: ResultHandler,
         on_lost: LossHandler,
         should_stop: Callable[[], bool] = lambda: False,
-    ) -> None:
+    ) -> Outcome | None:
         if self._workers == 1:
             for job in jobs:
                 try:
@@ -314,8 +321,9 @@ class LocalBackend(Backend):
                 else:
                     _deliver(out_dir, job, result, on_result)
                 if should_stop():
-                    return
-            return
+                    break
+            # An episode in this process notes the signal itself and returns interrupted.
+            return None
         groups = groups_in_order(jobs)
         broken = self._run_pool(
             function, groups, min(self._workers, len(groups)), out_dir, on_result, on_lost
@@ -324,9 +332,10 @@ class LocalBackend(Backend):
         # runs again alone, which tells the episode that kills its process from bystanders.
         for job in (job for group in broken for job in group):
             if should_stop():
-                return
+                break
             if self._run_pool(function, [[job]], 1, out_dir, on_result, on_lost):
                 on_lost(job, "infrastructure: its worker process died twice", True)
+        return None
 
     @staticmethod
     def _run_pool(
@@ -492,7 +501,7 @@ class RayBackend(Backend):
         on_result: ResultHandler,
         on_lost: LossHandler,
         should_stop: Callable[[], bool] = lambda: False,
-    ) -> None:
+    ) -> Outcome | None:
         ray = self._ray
         deaths_of = (
             ray.exceptions.RayActorError,
@@ -548,29 +557,34 @@ class RayBackend(Backend):
             if slot not in idle:
                 idle.append(slot)
 
-        try:
-            while pending or (queue and not stopping):
-                while idle and queue and not stopping:
-                    slot = idle.pop(0)
-                    group = queue.popleft()
-                    unfinished[slot] = list(group)
-                    for job in group:
-                        pending[actors[slot].run.remote(function, job)] = (slot, job)
-                if not pending:
-                    break
-                (ref,), _ = ray.wait(list(pending), num_returns=1)
-                slot, job = pending.pop(ref)
-                try:
-                    answer = ray.get(ref)
-                except deaths_of as error:
-                    died(slot, error)
-                    continue
-                finish(slot, job, answer)
-                if stopping:
-                    queue.clear()
-        finally:
-            for actor in actors:
-                ray.kill(actor)
+        # SIGINT and SIGTERM reach the driver only: it stops the actors and reports the signal.
+        with StopRequests() as stops:
+            try:
+                while (pending or (queue and not stopping)) and not stops.requested:
+                    while idle and queue and not stopping:
+                        slot = idle.pop(0)
+                        group = queue.popleft()
+                        unfinished[slot] = list(group)
+                        for job in group:
+                            pending[actors[slot].run.remote(function, job)] = (slot, job)
+                    if not pending:
+                        break
+                    ready, _ = ray.wait(list(pending), num_returns=1, timeout=STOP_POLL_S)
+                    if not ready:
+                        continue
+                    slot, job = pending.pop(ready[0])
+                    try:
+                        answer = ray.get(ready[0])
+                    except deaths_of as error:
+                        died(slot, error)
+                        continue
+                    finish(slot, job, answer)
+                    if stopping:
+                        queue.clear()
+            finally:
+                for actor in actors:
+                    ray.kill(actor)
+        return stops.outcome
 
     def close(self) -> None:
         if self._started:

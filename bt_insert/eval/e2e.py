@@ -463,7 +463,7 @@ def run_episode_jobs(
     record: Callable[[int, EpisodeSummary], None],
     bar: tqdm[Any] | None = None,
     stop: Callable[[], bool] = lambda: False,
-) -> None:
+) -> Outcome | None:
     """Runs and judges episodes on a backend; every evaluation that runs episodes does so here.
 
     A placement's episodes that share a folder of episodes run on one worker, in order.
@@ -478,9 +478,13 @@ def run_episode_jobs(
         record: Called with ``(spec.index, summary)`` as each episode is judged.
         bar: Progress bar advanced per episode (its postfix names the last one done).
         stop: Asked after each episode: True starts no more.
+
+    Returns:
+        ``INTERRUPTED`` or ``TERMINATED`` when a signal stopped a backend whose episodes run
+        elsewhere (see :meth:`Backend.run`), else None.
     """
     if not episodes:
-        return
+        return None
     runner = LocalBackend(backend) if isinstance(backend, int) else backend
     folders = [folder.absolute() for _, _, folder in episodes]
     root = Path(os.path.commonpath([folder.parent for folder in folders]))
@@ -508,7 +512,7 @@ def run_episode_jobs(
             _lost_episode(job_spec(job), reason, "infrastructure" if infrastructure else "error"),
         )
 
-    runner.run(run_episode_job, jobs, root, done, lost, should_stop=stop)
+    return runner.run(run_episode_job, jobs, root, done, lost, should_stop=stop)
 
 
 def run_episode_job(job: EpisodeJob) -> EpisodeResult:
@@ -761,18 +765,15 @@ def run_e2e(
             total=len(specs), desc="e2e", unit="episode", file=sys.stderr, disable=not progress
         ) as bar,
     ):
-        try:
-            run_episode_jobs(
-                list(zip(configs, specs, folders, strict=True)),
-                backend,
-                record,
-                bar,
-                lambda: stopped is not None,
-            )
-        except KeyboardInterrupt:
-            # Episodes on other processes or machines do not see the signal: the driver
-            # stops, and results.json keeps the episodes that finished.
-            stopped = "SIGINT"
+        signalled = run_episode_jobs(
+            list(zip(configs, specs, folders, strict=True)),
+            backend,
+            record,
+            bar,
+            lambda: stopped is not None,
+        )
+        if signalled is not None and stopped is None:
+            stopped = "SIGTERM" if signalled == Outcome.TERMINATED else "SIGINT"
         results = _write_results(files["results"], header, episodes, run, wall0, stopped)
     per = results["per_connector"]
     files["success_by_connector"] = plot_success_by_connector(
