@@ -9,15 +9,16 @@ half the CPU to any other load on a shared machine). Each
 figure is the episodes divided by the wall time of the whole ``run_e2e`` call: starting
 the workers (processes or actors), every episode, shipping the files back, writing
 ``results.json`` and the figures. Starting Ray itself (``ray.init``) is timed on its own,
-``ray_init_s``: on a cluster it happens once, outside any evaluation. Rounds alternate the
-two backends, and the best round of each is reported (the machine is shared).
+``ray_init_s``: on a cluster it happens once, outside any evaluation. Each round runs
+both backends, odd rounds Ray first, and the best round of each is reported (the machine
+is shared).
 
 The results of the two backends are checked to be equal, episode for episode.
 
 Last line: ``local_pool_episodes_per_s=... ray_episodes_per_s=... ratio_ray_to_local=...
 ray_overhead_pct=... ray_init_s=...``
 
-Run: ``.venv/bin/python benchmarks/bench_eval_backend.py [--rounds 2]``
+Run: ``.venv/bin/python benchmarks/bench_eval_backend.py [--rounds N]`` (2 rounds: 5 minutes)
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ def _episodes(results: dict[str, Any]) -> list[dict[str, Any]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--rounds", type=int, default=1)
+    parser.add_argument("--rounds", type=int, default=2)
     args = parser.parse_args()
     start = time.perf_counter()
     on_ray_backend = RayBackend(workers=WORKERS)
@@ -57,8 +58,17 @@ def main() -> None:
     n = 0
     with on_ray_backend, tempfile.TemporaryDirectory() as scratch:
         for round_ in range(args.rounds):
-            local_time, local = _timed_run(LocalBackend(WORKERS), Path(scratch) / f"local{round_}")
-            ray_time, on_ray = _timed_run(on_ray_backend, Path(scratch) / f"ray{round_}")
+            # Odd rounds run Ray first: the machine's load drifts, and neither backend
+            # should always get the later slot.
+            order = ("local", "ray") if round_ % 2 == 0 else ("ray", "local")
+            timed = {
+                name: _timed_run(
+                    LocalBackend(WORKERS) if name == "local" else on_ray_backend,
+                    Path(scratch) / f"{name}{round_}",
+                )
+                for name in order
+            }
+            (local_time, local), (ray_time, on_ray) = timed["local"], timed["ray"]
             if _episodes(local) != _episodes(on_ray):
                 raise SystemExit("the backends gave different episodes")
             n = local["n_episodes"]
