@@ -21,7 +21,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +29,8 @@ from numpy.typing import NDArray
 from bt_insert.errors import InputError
 from bt_insert.geometry import invert, transform_points
 from bt_insert.records import EpisodeBelief
+
+_T = TypeVar("_T")
 
 AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 
@@ -388,6 +390,18 @@ class GroundTruth(Protocol):
         ...
 
 
+class ServiceFaults(Protocol):
+    """Wraps the services of an episode with injected faults (simulation only)."""
+
+    def wrap_scorer(self, scorer: _T) -> _T:
+        """The scorer the behaviours use instead of ``scorer``."""
+        ...
+
+    def wrap_job(self, fn: Callable[..., _T]) -> Callable[..., _T]:
+        """The background job run instead of ``fn``."""
+        ...
+
+
 @dataclass
 class Cell:
     """The robot cell as the executive sees it.
@@ -409,6 +423,9 @@ class Cell:
             and the sensor (the real cell's loop in a process of its own, whose robot and
             sensor are what :attr:`robot` and :attr:`ft_sensor` show); None lets the
             runner build a :class:`~bt_insert.motion.control_loop.ControlLoop` on the cell.
+        service_faults: Faults the simulated cell injects into the services the runner
+            builds for it (the scorer, background jobs): a :class:`ServiceFaults`. None on
+            a real cell.
     """
 
     robot: Robot
@@ -421,6 +438,7 @@ class Cell:
     ground_truth: Any = None
     closers: list[Callable[[], None]] = field(default_factory=list)
     control_loop: Any = None
+    service_faults: ServiceFaults | None = None
 
     @property
     def lockstep(self) -> bool:

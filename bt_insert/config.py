@@ -535,6 +535,114 @@ class SimErrorsConfig(Section):
     )
 
 
+FAULT_KINDS: dict[str, str] = {
+    "can_drop": "a CAN frame from the F/T sensor is lost",
+    "can_corrupt": "a CAN frame arrives damaged: truncated, on an unknown id or with a bad echo",
+    "can_reorder": "a CAN frame is held back and sent after the next one",
+    "can_bus_error": "the CAN bus fails (bus-off) for duration_s: every send and receive raises",
+    "ft_stale": "the F/T sensor stops sending for duration_s",
+    "ft_frozen": "the F/T sensor repeats one sample for duration_s",
+    "wrench_nan": "the F/T driver hands out a NaN wrench",
+    "wrench_saturation": "a sample saturates the sensor's range (overload bits set)",
+    "wrench_spike": "a sample carries a force spike of spike_n newtons",
+    "melfa_lost": "a MELFA reply is lost",
+    "melfa_late": "a MELFA reply arrives one cycle late",
+    "melfa_short": "a truncated datagram precedes a MELFA reply",
+    "melfa_wrong_counter": "a MELFA reply with another CCount precedes the proper one",
+    "melfa_garbage": "a MELFA reply carries random bytes as its poses",
+    "melfa_dropped_pose": "a MELFA reply reports the arm 30 mm lower than it is",
+    "camera_missing": "a capture delivers no frame",
+    "camera_empty_depth": "a capture's depth image has no valid pixel",
+    "camera_invalid_depth": "a capture's depth image is noise below the camera's range",
+    "scorer_timeout": "a scorer query times out",
+    "scorer_error": "a scorer query raises (a bug in the scorer)",
+    "worker_exception": "a background job (perception, scoring) raises",
+}
+"""Faults the simulated cell injects (``sim.faults.<kind>``), each with what it does."""
+
+LASTING_FAULTS = ("can_bus_error", "ft_stale", "ft_frozen")
+"""Faults that hold for ``duration_s`` once they strike; the others hit one opportunity."""
+
+
+class FaultConfig(Section):
+    """When and how often one kind of fault strikes.
+
+    An *opportunity* is what the fault can hit: a CAN frame, a sensor sample, a robot
+    reply, a camera capture, a scorer query, a background job, or for the lasting faults
+    (:data:`LASTING_FAULTS`) a control cycle.
+    """
+
+    rate: float = Field(
+        0.0, ge=0, le=1, description="Probability that an opportunity is hit; 0 disables the fault"
+    )
+    onset_s: float = Field(
+        0.0, ge=0, le=86_400, description="Simulated seconds into the episode before it can strike"
+    )
+    count: int = Field(0, ge=0, le=1_000_000, description="Most hits per episode; 0: no limit")
+    duration_s: float = Field(
+        0.1, gt=0, le=3600, description="How long a lasting fault holds once it struck"
+    )
+
+
+class FaultsConfig(Section):
+    """Seeded fault injection into the simulated cell (see :mod:`bt_insert.sim.faults`).
+
+    Every kind of :data:`FAULT_KINDS` is a key with its own rate and onset. MELFA faults
+    put the simulated arm behind the MELFA real-time emulator and the real driver.
+    """
+
+    seed: int | None = Field(
+        None, ge=0, le=2**63 - 1, description="Seed of the fault draws; None uses sim.seed"
+    )
+    spike_n: float = Field(
+        200.0, gt=0, le=10_000, description="Force added along the tool axis by a wrench spike"
+    )
+    can_drop: FaultConfig = FaultConfig()
+    can_corrupt: FaultConfig = FaultConfig()
+    can_reorder: FaultConfig = FaultConfig()
+    can_bus_error: FaultConfig = FaultConfig()
+    ft_stale: FaultConfig = FaultConfig()
+    ft_frozen: FaultConfig = FaultConfig()
+    wrench_nan: FaultConfig = FaultConfig()
+    wrench_saturation: FaultConfig = FaultConfig()
+    wrench_spike: FaultConfig = FaultConfig()
+    melfa_lost: FaultConfig = FaultConfig()
+    melfa_late: FaultConfig = FaultConfig()
+    melfa_short: FaultConfig = FaultConfig()
+    melfa_wrong_counter: FaultConfig = FaultConfig()
+    melfa_garbage: FaultConfig = FaultConfig()
+    melfa_dropped_pose: FaultConfig = FaultConfig()
+    camera_missing: FaultConfig = FaultConfig()
+    camera_empty_depth: FaultConfig = FaultConfig()
+    camera_invalid_depth: FaultConfig = FaultConfig()
+    scorer_timeout: FaultConfig = FaultConfig()
+    scorer_error: FaultConfig = FaultConfig()
+    worker_exception: FaultConfig = FaultConfig()
+
+    def kind(self, name: str) -> FaultConfig:
+        """The settings of one fault kind.
+
+        Args:
+            name: A key of :data:`FAULT_KINDS`.
+
+        Returns:
+            Its settings.
+        """
+        value = getattr(self, name)
+        assert isinstance(value, FaultConfig)
+        return value
+
+    @property
+    def active(self) -> list[str]:
+        """The kinds with a non-zero rate, in :data:`FAULT_KINDS` order."""
+        return [name for name in FAULT_KINDS if self.kind(name).rate > 0.0]
+
+    @property
+    def melfa(self) -> bool:
+        """True when a MELFA fault is active: the arm then runs behind the emulated link."""
+        return any(name.startswith("melfa_") for name in self.active)
+
+
 class SimConfig(Section):
     """The simulated cell."""
 
@@ -583,6 +691,14 @@ class SimConfig(Section):
             " sample per cycle, so the simulation streams at 333 Hz by default."
         ),
     )
+    faults: FaultsConfig = FaultsConfig()
+    robot_link: Literal["direct", "melfa"] = Field(
+        "direct",
+        description=(
+            "How the executive reaches the simulated arm: direct, or through the MELFA"
+            " real-time driver and a loopback controller emulator (implied by a MELFA fault)"
+        ),
+    )
     ft_bus: Literal["lockstep", "virtual"] = Field(
         "lockstep",
         description=(
@@ -596,6 +712,15 @@ class SimConfig(Section):
     @classmethod
     def _known_rate(cls, value: int) -> int:
         return FTSensorConfig._known_rate(value)
+
+    @model_validator(mode="after")
+    def _bus_error_needs_lockstep(self) -> SimConfig:
+        if self.faults.can_bus_error.rate > 0.0 and self.ft_bus != "lockstep":
+            raise ValueError(
+                "faults.can_bus_error needs ft_bus: lockstep (python-can's virtual bus "
+                "cannot be failed)"
+            )
+        return self
 
 
 class TreeConfig(Section):

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from bt_insert.cell import Cell, VirtualClock
 from bt_insert.config import Config, FTSensorConfig
-from bt_insert.errors import InputError
+from bt_insert.errors import ConfigError, InputError
 
 if TYPE_CHECKING:
     from bt_insert.drivers.rft import RFTSensor
@@ -40,6 +40,65 @@ def connect_lockstep_rft(
     )
 
 
+REPLY_WINDOW_PERIODS = 30.0
+"""The emulated link waits this many cycles for each reply: lockstep time stands still
+while the driver waits on wall time, so the window only has to outlast a loaded host."""
+
+
+def connect_through_melfa(cell: Cell, config: Config) -> None:
+    """Puts a simulated cell's arm behind the MELFA emulator, driven by the real driver.
+
+    Every setpoint then goes out as an MXTCMD move over loopback UDP and every measured
+    pose comes back in a reply, with the replies' faults drawn by the cell's fault
+    injector (``sim.faults.melfa_*``).
+
+    Args:
+        cell: A simulated cell; its ``robot`` is replaced by the driver.
+        config: Full configuration (``cell.cycle_time_s``, ``cell.robot``).
+
+    Raises:
+        ConfigError: If the cycle time is no MELFA controller's.
+        DeviceError: If the driver cannot connect to the emulator.
+    """
+    from bt_insert.config import MELFA_CYCLE_S
+    from bt_insert.drivers.melfa import MelfaRobot
+    from bt_insert.sim.melfa_emulator import MelfaEmulator
+
+    cycle = config.cell.cycle_time_s
+    controller = next((k for k, v in MELFA_CYCLE_S.items() if abs(v - cycle) < 1e-9), None)
+    if controller is None:
+        raise ConfigError(
+            f"sim.robot_link melfa: cell.cycle_time_s {cycle} is no MELFA controller's "
+            f"cycle ({', '.join(f'{k} {v}' for k, v in MELFA_CYCLE_S.items())})"
+        )
+    injector = getattr(cell.ground_truth, "faults", None)
+    emulator = MelfaEmulator(
+        arm=cell.robot, fault_source=None if injector is None else injector.melfa_fault
+    ).start()
+    settings = config.cell.robot.model_copy(
+        update={
+            "address": "127.0.0.1",
+            "pc_address": "127.0.0.1",
+            "port": emulator.port,
+            "local_port": 0,
+            "controller": controller,
+            "T_world_base": [[float(i == j) for j in range(4)] for i in range(4)],
+            "reply_window_periods": max(
+                config.cell.robot.reply_window_periods, REPLY_WINDOW_PERIODS
+            ),
+        }
+    )
+    robot = MelfaRobot(settings)
+    try:
+        robot.connect()
+    except BaseException:
+        emulator.stop()
+        raise
+    cell.closers.append(emulator.stop)
+    cell.closers.append(robot.close)
+    cell.robot = robot
+
+
 def build_cell(config: Config, *, scene: Scene | None = None) -> Cell:
     """Builds the cell described by ``config.cell``.
 
@@ -61,7 +120,14 @@ def build_cell(config: Config, *, scene: Scene | None = None) -> Cell:
     if config.cell.kind == "sim":
         from bt_insert.sim.cell import build_sim_cell
 
-        return build_sim_cell(config, connect_ft=connect_lockstep_rft, scene=scene)
+        cell = build_sim_cell(config, connect_ft=connect_lockstep_rft, scene=scene)
+        if config.sim.robot_link == "melfa" or config.sim.faults.melfa:
+            try:
+                connect_through_melfa(cell, config)
+            except BaseException:
+                cell.close()
+                raise
+        return cell
     if scene is not None:
         raise InputError("a scene can only be given to the simulated cell (cell.kind: sim)")
     from bt_insert.drivers.real_cell import build_real_cell

@@ -162,13 +162,17 @@ def build_services(config: Config, cell: Cell) -> Context:
     from bt_insert.scoring.factory import build_scorer
 
     loop = cell.control_loop if cell.control_loop is not None else ControlLoop(cell, config)
+    faults = cell.service_faults
+    scorer = build_scorer(config.scoring)
     return Context(
         config=config,
         cell=cell,
         loop=loop,
-        scorer=build_scorer(config.scoring),
+        scorer=scorer if faults is None else faults.wrap_scorer(scorer),
         segmenter=build_segmenter(config.detection),
-        worker=Worker(config.tree.worker_threads),
+        worker=Worker(
+            config.tree.worker_threads, wrap_job=None if faults is None else faults.wrap_job
+        ),
     )
 
 

@@ -23,10 +23,17 @@ class Worker:
 
     Args:
         threads: Number of worker threads.
+        wrap_job: Applied to every job before it is scheduled (the simulated cell's fault
+            injection); None runs jobs as given.
     """
 
-    def __init__(self, threads: int = 1) -> None:
+    def __init__(
+        self,
+        threads: int = 1,
+        wrap_job: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None,
+    ) -> None:
         self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="bt_insert_worker")
+        self._wrap = wrap_job
         self._pending: set[Future[Any]] = set()
         self._lock = threading.Lock()
 
@@ -41,7 +48,8 @@ class Worker:
         Returns:
             Its future.
         """
-        future = self._pool.submit(fn, *args, **kwargs)
+        job = fn if self._wrap is None else self._wrap(fn)
+        future = self._pool.submit(job, *args, **kwargs)
         with self._lock:
             self._pending.add(future)
         future.add_done_callback(self._forget)

@@ -23,7 +23,8 @@ OUTER = ("bt_insert.cli", "bt_insert.eval", "bt_insert.factory", "bt_insert.test
 """Modules above the core: they may build cells and import the simulator or drivers."""
 SIM = "bt_insert.sim"
 DRIVERS = "bt_insert.drivers"
-CODEC = "bt_insert.drivers.rft_protocol"
+CODECS = ("bt_insert.drivers.rft_protocol", "bt_insert.drivers.melfa_protocol")
+"""Wire codecs the simulator speaks: its devices talk to the real drivers."""
 
 
 def _modules() -> dict[str, Path]:
@@ -119,9 +120,13 @@ def test_the_core_imports_neither_drivers_nor_the_simulator(module: str) -> None
 
 
 @pytest.mark.parametrize("module", sorted(m for m in MODULES if _under(m, SIM)))
-def test_the_simulator_uses_the_rft_codec_and_no_driver(module: str) -> None:
+def test_the_simulator_uses_the_wire_codecs_and_no_driver(module: str) -> None:
     bad = sorted(
-        {n for n, _ in _imports(module) if (_under(n, DRIVERS) and n != CODEC) or _under(n, OUTER)}
+        {
+            n
+            for n, _ in _imports(module)
+            if (_under(n, DRIVERS) and n not in CODECS) or _under(n, OUTER)
+        }
     )
     assert not bad, f"{module} imports {bad}"
 

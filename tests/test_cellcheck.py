@@ -14,13 +14,13 @@ import can
 import numpy as np
 import pytest
 import yaml
-from melfa_emulator import MelfaEmulator
 
 from bt_insert.cli import main
 from bt_insert.config import config_from_dict
 from bt_insert.drivers.melfa_protocol import Command
 from bt_insert.errors import DeviceError
 from bt_insert.factory import build_cell
+from bt_insert.sim.melfa_emulator import MelfaEmulator
 from bt_insert.sim.rft_device import SimulatedRFT
 
 EXAMPLE = resources.files("bt_insert") / "data" / "cell_melfa_rv4frl.yaml"

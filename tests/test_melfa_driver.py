@@ -7,7 +7,6 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from melfa_emulator import DEFAULT_SFLG1, DEFAULT_SFLG2, Fault, MelfaEmulator
 
 from bt_insert.cell import Robot
 from bt_insert.config import RobotDriverConfig
@@ -21,6 +20,7 @@ from bt_insert.geometry import (
     transform_from_xyzabc,
     xyzabc_from_transform,
 )
+from bt_insert.sim.melfa_emulator import DEFAULT_SFLG1, DEFAULT_SFLG2, Fault, MelfaEmulator
 
 START = (350.0, 20.0, 450.0, math.pi, 0.0, 0.3)
 

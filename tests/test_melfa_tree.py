@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from melfa_emulator import MelfaEmulator
 from three_holes import three_holes_config
 
 from bt_insert.config import RobotDriverConfig
@@ -18,6 +17,7 @@ from bt_insert.drivers.melfa_protocol import Command
 from bt_insert.errors import Outcome
 from bt_insert.factory import build_cell
 from bt_insert.runner import run_episode
+from bt_insert.sim.melfa_emulator import MelfaEmulator
 
 
 def test_insertion_tree_runs_through_the_melfa_driver(tmp_path: Path) -> None:

@@ -8,7 +8,6 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from melfa_emulator import MelfaEmulator
 
 from bt_insert.cell import Camera, CameraIntrinsics, VirtualClock
 from bt_insert.config import CameraDriverConfig, RobotDriverConfig
@@ -21,6 +20,7 @@ from bt_insert.drivers.realsense import (
 )
 from bt_insert.errors import DeviceError, InputError
 from bt_insert.geometry import compose, make_transform, rot_x, transform_from_xyzabc
+from bt_insert.sim.melfa_emulator import MelfaEmulator
 
 INTRINSICS = CameraIntrinsics(width=64, height=36, fx=46.0, fy=46.0, cx=31.5, cy=17.5)
 HAND_EYE = make_transform(rot_x(0.1), [-60.0, 0.0, -80.0])

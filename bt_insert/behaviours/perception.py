@@ -12,9 +12,9 @@ from py_trees.common import Status
 
 from bt_insert import blackboard
 from bt_insert.behaviours.base import MotionBehaviour, WorkerBehaviour
-from bt_insert.cell import RGBDFrame
+from bt_insert.cell import Camera, CaptureRegion, RGBDFrame
 from bt_insert.config import Config
-from bt_insert.errors import InputError
+from bt_insert.errors import DeviceError, InputError
 from bt_insert.geometry import FloatArray, compose, invert
 from bt_insert.motion.control_loop import MotionHandle
 from bt_insert.motion.primitives import MoveTo, Primitive
@@ -61,6 +61,30 @@ class MoveToOverview(MotionBehaviour):
         return MoveTo(overview_tool_pose(config, self.context.cell.T_tool_camera), config)
 
 
+def capture_frame(camera: Camera, region: CaptureRegion | None = None) -> RGBDFrame:
+    """One capture of a live camera, validated.
+
+    A frame the camera delivers is the device's output, not the user's: a frame that
+    fails :meth:`RGBDFrame.check` (no valid depth pixel, wrong sizes) means the camera
+    failed, and the episode ends as a device fault, not as a failed insertion.
+
+    Args:
+        camera: The camera.
+        region: What the caller needs of the frame.
+
+    Returns:
+        The frame.
+
+    Raises:
+        DeviceError: If the frame is unusable.
+    """
+    frame = camera.capture(region)
+    try:
+        return frame.check()
+    except InputError as error:
+        raise DeviceError(f"camera delivered an unusable frame: {error}") from error
+
+
 Detection = tuple[RGBDFrame, list[HoleCandidate]]
 """The overview frame and the candidates found in it."""
 
@@ -78,7 +102,7 @@ class DetectHoles(WorkerBehaviour[Detection]):
         camera, segmenter, config = context.cell.camera, context.segmenter, context.config.detection
 
         def job() -> Detection:
-            frame = camera.capture()
+            frame = capture_frame(camera)
             return frame, detect_holes(frame, segmenter, config)
 
         return job
@@ -170,7 +194,7 @@ class CaptureViews(MotionBehaviour):
         region = hole_view_region(candidate.centroid_world, config, candidate.size_mm)
 
         def job() -> View:
-            frame = camera.capture(region)
+            frame = capture_frame(camera, region)
             return crop_hole_view(
                 frame, candidate.centroid_world, step.kind, config, candidate.size_mm
             )

@@ -31,6 +31,7 @@ from bt_insert.geometry import FloatArray
 from bt_insert.records import AttemptRecord, EpisodeBelief
 from bt_insert.sim.contact import ContactModel, ContactState
 from bt_insert.sim.errors import CellErrors, Grasp, draw_cell_errors
+from bt_insert.sim.faults import FaultInjector, FaultyDeviceBus, SafetyMonitor
 from bt_insert.sim.peg import PegSpec, peg_for
 from bt_insert.sim.robot import SimRobot
 from bt_insert.sim.scene import PlacedHole, Scene
@@ -113,6 +114,8 @@ class SimGroundTruth:
         self._rng = np.random.default_rng(seed)
         self._injected = np.zeros(6)
         self._injected_until = -math.inf
+        self.faults: FaultInjector | None = None
+        self.monitor: SafetyMonitor | None = None
 
     @property
     def state(self) -> ContactState | None:
@@ -141,7 +144,13 @@ class SimGroundTruth:
             "inserted_hole": None if inserted is None else inserted.name,
             "depth_mm": float(self.depth_mm),
             "errors": None if self.errors is None else self.errors.summary(),
+            **self._fault_summary(),
         }
+
+    def _fault_summary(self) -> dict[str, object]:
+        if self.faults is None or self.monitor is None:
+            return {}
+        return {"faults": self.faults.summary(), "monitor": self.monitor.summary()}
 
     def in_hand_truth(self) -> tuple[FloatArray, float]:
         """Where the peg's tip silhouette truly is in the gripper.
@@ -378,6 +387,14 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
         scene, peg, hole, contact, clock, sim.force_noise_n, sim.seed, errors=errors
     )
     contact.update(robot.true_pose())
+    injector: FaultInjector | None = None
+    monitor: SafetyMonitor | None = None
+    if sim.faults.active:
+        seed = sim.seed if sim.faults.seed is None else sim.faults.seed
+        injector = truth.faults = FaultInjector(sim.faults, seed, clock)
+        monitor = truth.monitor = SafetyMonitor(
+            cycle, config.safety.max_force_n, config.motion.max_jerk_mm_s3
+        )
 
     T_tool_camera = config.cell.hand_eye
     camera = SimCamera(
@@ -392,6 +409,7 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
         true_tool_pose=robot.true_pose,
         calibration=errors.camera_calibration,
     )
+    wrist_camera = camera if injector is None else injector.camera(camera)
     peg_camera = PegCamera(
         peg,
         clock,
@@ -407,12 +425,19 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
     ft_config = config.cell.ft.model_copy(
         update={"interface": sim.ft_bus, "channel": channel, "rate_hz": sim.ft_rate_hz}
     )
-    device_bus = can.Bus(interface=sim.ft_bus, channel=channel)
+    device_bus: can.BusABC = can.Bus(interface=sim.ft_bus, channel=channel)
+    wrench_source = truth.sensor_wrench
+    faulty_bus: FaultyDeviceBus | None = None
+    if injector is not None:
+        device_bus = faulty_bus = injector.device_bus(
+            device_bus, ft_config.data_ids, ft_config.host_id
+        )
+        wrench_source = injector.wrench_source(wrench_source, ft_config.model)
     closers: list[Callable[[], None]] = [device_bus.shutdown]
     try:
         device = SimulatedRFT(
             device_bus,
-            truth.sensor_wrench,
+            wrench_source,
             model=ft_config.model,
             host_id=ft_config.host_id,
             data_ids=ft_config.data_ids,
@@ -427,6 +452,7 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
         while closers:
             closers.pop()()
         raise
+    host_sensor = sensor if injector is None else injector.sensor(sensor)
 
     steps_per_second = 1.0 / cycle
 
@@ -438,17 +464,22 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
             now = clock.advance(cycle)
             robot.step(now)
             contact.update(robot.true_pose())
+            if monitor is not None:
+                monitor.observe(truth.wrench, robot.read_pose()[:3, 3])
+            if faulty_bus is not None:
+                faulty_bus.step()
             device.step(now)
-            sensor.poll()
+            host_sensor.poll()
 
     return Cell(
         robot=robot,
-        camera=camera,
-        ft_sensor=sensor,
+        camera=wrist_camera,
+        ft_sensor=host_sensor,
         clock=clock,
         T_tool_camera=T_tool_camera,
         peg_camera=peg_camera,
         advance=advance,
         ground_truth=truth,
         closers=closers,
+        service_faults=injector,
     )

@@ -14,6 +14,10 @@ stops at a filtered frame with wanted ones behind it), and the frames are real
 staleness and fault handling. It is registered with python-can as the ``lockstep``
 interface (``can.Bus(interface="lockstep", channel=...)``).
 
+A channel can be failed (:meth:`LockstepBus.set_bus_error`): until it recovers, every
+send and receive on any of its ends raises ``can.CanOperationError``, as a bus-off or a
+lost interface does on hardware.
+
 Contract: a frame must not be changed after it is sent (the receiver holds the same
 object). ``recv`` never waits: in lockstep a frame is either there or not yet sent.
 """
@@ -27,6 +31,7 @@ from typing import Any
 import can
 
 _CHANNELS: dict[str, list[LockstepBus]] = {}
+_CHANNEL_ERRORS: dict[str, str] = {}
 _CHANNELS_LOCK = threading.Lock()
 
 
@@ -62,6 +67,7 @@ class LockstepBus(can.BusABC):
         """
         if not self._open:
             raise can.CanOperationError(f"{self.channel_info}: send on a closed bus")
+        self._raise_bus_error()
         for peer in self._peers:
             if peer is not self:
                 peer._inbox.append(msg)
@@ -69,12 +75,34 @@ class LockstepBus(can.BusABC):
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._open:
             raise can.CanOperationError(f"{self.channel_info}: receive on a closed bus")
+        self._raise_bus_error()
         inbox = self._inbox
         while inbox:
             msg = inbox.popleft()
             if self._matches_filters(msg):
                 return msg, True
         return None, True
+
+    def set_bus_error(self, reason: str | None) -> None:
+        """Fails the whole channel, or lets it recover.
+
+        Frames queued when the channel fails are lost, as on a bus that went off.
+
+        Args:
+            reason: What failed (it ends up in the error message); None recovers.
+        """
+        with _CHANNELS_LOCK:
+            if reason is None:
+                _CHANNEL_ERRORS.pop(self._channel, None)
+                return
+            _CHANNEL_ERRORS[self._channel] = reason
+            for peer in self._peers:
+                peer._inbox.clear()
+
+    def _raise_bus_error(self) -> None:
+        reason = _CHANNEL_ERRORS.get(self._channel)
+        if reason is not None:
+            raise can.CanOperationError(f"{self.channel_info}: {reason}")
 
     def shutdown(self) -> None:
         """Leaves the channel; frames still queued for this end are dropped."""
@@ -86,4 +114,5 @@ class LockstepBus(can.BusABC):
             self._peers.remove(self)
             if not self._peers:
                 _CHANNELS.pop(self._channel, None)
+                _CHANNEL_ERRORS.pop(self._channel, None)
         self._inbox.clear()

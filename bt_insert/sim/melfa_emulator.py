@@ -1,4 +1,8 @@
-"""A loopback MELFA controller for the tests: UDP on 127.0.0.1 speaking MXTCMD.
+"""A loopback MELFA controller: UDP on 127.0.0.1 speaking MXTCMD.
+
+The tests drive the real MELFA driver against it, and the simulated cell puts its arm
+behind it (``sim.robot_link: melfa``) so the fault campaign reaches the driver's link
+handling.
 
 Every move command is handed to an arm. A reply carries the last commanded pose in the
 commanded-pose slot and the arm's pose in the encoder-pose slot. The default arm tracks
@@ -6,7 +10,8 @@ its setpoints exactly, so the emulated pose is the integral of the commanded ste
 simulated cell's arm can be plugged in instead (it moves at its next cycle, so the encoder
 pose lags the command by one cycle, as a real arm lags its setpoints). An arm
 that refuses a setpoint puts the emulator into an alarm: it stops answering, as a
-controller in error does. Faults are injected per CCount with :meth:`MelfaEmulator.inject`.
+controller in error does. Faults are injected per CCount with :meth:`MelfaEmulator.inject`,
+or drawn for every command by a ``fault_source``.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import enum
 import socket
 import threading
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Protocol
 
@@ -87,6 +93,8 @@ class MelfaEmulator:
         arm: Arm to drive instead of a :class:`TrackingArm` at ``xyzabc``.
         sflg1: Structural flag 1 reported with every pose.
         sflg2: Structural flag 2.
+        fault_source: Called with the CCount of every command without an injected fault;
+            returns the fault of its reply, or None.
     """
 
     def __init__(
@@ -95,6 +103,7 @@ class MelfaEmulator:
         arm: Arm | None = None,
         sflg1: int = DEFAULT_SFLG1,
         sflg2: int = DEFAULT_SFLG2,
+        fault_source: Callable[[int], Fault | None] | None = None,
     ) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1", 0))
@@ -103,6 +112,7 @@ class MelfaEmulator:
         self._commanded = self._arm.read_pose()
         self._flags = (sflg1, sflg2)
         self._faults: dict[int, Fault] = {}
+        self._fault_source = fault_source
         self._held: bytes | None = None
         self._lock = threading.Lock()
         self._running = threading.Event()
@@ -192,6 +202,8 @@ class MelfaEmulator:
                 self._commanded = commanded
             reply = self._reply(packet)
             fault = self._faults.pop(packet.c_count, None)
+            if fault is None and self._fault_source is not None and packet.command == Command.MOVE:
+                fault = self._fault_source(packet.c_count)
             held, self._held = self._held, None
         out = [held] if held is not None else []
         if fault is Fault.LOST:
