@@ -1,4 +1,4 @@
-"""``bt-insert eval``: the matching benchmark and the end-to-end evaluation."""
+"""``bt-insert eval``: the matching benchmark, the end-to-end evaluation, the fault campaign."""
 
 from __future__ import annotations
 
@@ -109,8 +109,37 @@ def cmd_eval_e2e(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval_faults(args: argparse.Namespace) -> int:
+    """``bt-insert eval faults``: seeded episodes with injected faults, judged."""
+    from bt_insert.config import load_config
+    from bt_insert.eval.faults import format_table, run_campaign
+
+    results, files = run_campaign(
+        Path(args.out),
+        episodes=args.episodes,
+        seed=args.seed,
+        scene=args.scene,
+        pegs=args.peg,
+        kinds=args.kind,
+        workers=args.workers,
+        base=load_config(args.config),
+        max_onset_s=args.max_onset,
+    )
+    print(format_table(results))
+    for role, path in files.items():
+        print(f"{role}: {path}")
+    totals = results["totals"]
+    clean = not (
+        totals["uncaught"]
+        or totals["false_success"]
+        or totals["missing_files"]
+        or totals["inconsistent_exit"]
+    )
+    return 0 if clean else int(Outcome.NOT_INSERTED)
+
+
 def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Adds ``eval matching`` and ``eval e2e`` to the command line.
+    """Adds ``eval matching``, ``eval e2e`` and ``eval faults`` to the command line.
 
     Args:
         commands: The sub-parsers of ``bt-insert``.
@@ -185,3 +214,47 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     e2e.add_argument("--config", default=None, help="configuration YAML to start from")
     e2e.add_argument("--out", default="eval-e2e", help="output folder")
     e2e.set_defaults(handler=cmd_eval_e2e)
+    from bt_insert.config import FAULT_KINDS
+
+    faults = add_verb(
+        evaluate,
+        "faults",
+        "fault campaign: injected faults judged against the truth",
+        "Runs seeded episodes on the simulated cell, each with one fault drawn from "
+        "sim.faults' kinds (CAN, wrench, MELFA link, camera, scorer, background jobs), and "
+        "checks every episode against the simulator's truth: uncaught exceptions, false "
+        "successes, missing files, the exit code against the fault's documented outcome, "
+        "the stop ramp and force excursions. Exits 1 when any episode fails a check.",
+        [
+            "bt-insert eval faults --episodes 200 --workers 2 --out faults",
+            "bt-insert eval faults --kind can_drop --kind melfa_lost --episodes 20",
+        ],
+    )
+    faults.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
+    faults.add_argument("--seed", type=int, default=0, help="campaign seed")
+    faults.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
+    faults.add_argument(
+        "--peg", action="append", default=None, help="peg to draw from (repeatable; default: all)"
+    )
+    faults.add_argument(
+        "--kind",
+        action="append",
+        choices=tuple(FAULT_KINDS),
+        default=None,
+        metavar="KIND",
+        help="fault kind to draw from (repeatable; default: all): " + ", ".join(FAULT_KINDS),
+    )
+    faults.add_argument(
+        "--max-onset",
+        type=float,
+        default=20.0,
+        help="latest fault onset drawn, simulated seconds (default 20)",
+    )
+    faults.add_argument(
+        "--workers", type=int, default=1, help="episodes run side by side in processes"
+    )
+    faults.add_argument(
+        "--config", default=None, help="configuration YAML to start from (its sim.faults stay)"
+    )
+    faults.add_argument("--out", default="eval-faults", help="output folder")
+    faults.set_defaults(handler=cmd_eval_faults)
