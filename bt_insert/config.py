@@ -223,6 +223,16 @@ class InsertionConfig(Section):
     insertion_depth_mm: float = Field(
         2.0, gt=0, le=100, description="Drop below the contact height that means inserted"
     )
+    surface_margin_mm: float = Field(
+        3.0,
+        ge=0,
+        le=100,
+        description=(
+            "How far the plate may lie below its height estimated from the depth camera: a"
+            " descent without contact counts as entering the hole only once it is this much"
+            " deeper than insertion_depth_mm below the estimate"
+        ),
+    )
     contact_force_tolerance_n: float = Field(
         0.2, gt=0, le=50, description="Band around contact_force_n that counts as settled"
     )

@@ -188,11 +188,24 @@ def test_guarded_descend_notices_a_peg_that_drops_straight_in() -> None:
     assert descend.status is PrimitiveStatus.SUCCEEDED, descend.reason
     assert "entered the hole" in descend.reason
     assert descend.metrics.contact_height_mm == PLATE_Z
+    insertion = CONFIG.insertion
     assert state.position[2] == pytest.approx(
-        PLATE_Z - CONFIG.insertion.insertion_depth_mm, abs=0.01
+        PLATE_Z - insertion.insertion_depth_mm - insertion.surface_margin_mm, abs=0.01
     )
     with pytest.raises(InputError, match="expected_surface_z_mm"):
         GuardedDescend(CONFIG, expected_surface_z_mm=math.nan)
+
+
+def test_guarded_descend_takes_a_plate_below_its_estimate_for_contact_not_a_hole() -> None:
+    # Regression (fault campaign): the depth camera put the plate 2.5 mm too high; the
+    # descent passed the estimate by the insertion depth in free air, and the episode was
+    # reported inserted with the peg above the plate. The plate is found by force instead.
+    surface = PLATE_Z - 2.5
+    descend = GuardedDescend(CONFIG, expected_surface_z_mm=PLATE_Z)
+    drive(descend, AT_100, lambda pose, t: surface)
+    assert descend.status is PrimitiveStatus.SUCCEEDED, descend.reason
+    assert "entered the hole" not in descend.reason
+    assert descend.metrics.contact_height_mm == pytest.approx(surface - 1.0 / STIFFNESS, abs=0.05)
 
 
 def test_guarded_descend_fails_when_contact_does_not_settle() -> None:

@@ -443,18 +443,25 @@ class GuardedDescend(Primitive):
         z = float(measured_pose[2, 3])
         if self._contact_time is None and force >= insertion.contact_force_n:
             self._contact_time = now
-        if (
-            self._contact_time is None
-            and self._expected_surface is not None
-            and z < self._expected_surface - insertion.insertion_depth_mm
-        ):
+        # The expected surface is a depth-camera estimate, not an observation: only a
+        # descent past it by more than its error (surface_margin_mm) is in the hole.
+        entered_z = (
+            None
+            if self._expected_surface is None
+            else self._expected_surface - insertion.insertion_depth_mm - insertion.surface_margin_mm
+        )
+        if self._contact_time is None and entered_z is not None and z < entered_z:
+            assert self._expected_surface is not None
             self.metrics.contact_height_mm = self._expected_surface
             self._succeed(
                 f"peg entered the hole during the descent: z {z:.2f} mm is "
                 f"{self._expected_surface - z:.2f} mm below the expected surface without contact"
             )
             return
-        if self._contact_time is None and z < self._z_start - insertion.contact_search_depth_mm:
+        deepest = self._z_start - insertion.contact_search_depth_mm
+        if entered_z is not None:
+            deepest = min(deepest, entered_z - 1e-6)
+        if self._contact_time is None and z < deepest:
             self._fail(
                 f"no contact within {insertion.contact_search_depth_mm:.1f} mm below the start "
                 f"z {self._z_start:.2f} mm (pressing force {force:.2f} N < "
