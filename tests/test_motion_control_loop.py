@@ -183,6 +183,25 @@ def test_a_well_aimed_peg_drops_in_during_the_descent(
     assert cell.ground_truth.inserted_hole is hole
 
 
+def test_a_motion_that_ends_while_moving_hands_over_to_the_brake_without_a_stall(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    # Regression (fault campaign): the descent ended while moving at the approach speed,
+    # its last setpoint repeated the one before, and the arm stood still for one cycle
+    # before the brake set it moving again: a jerk of 30 times the limit.
+    hole = cell.ground_truth.scene.hole(config.sim.peg)
+    finish(loop, loop.run(MoveTo(above(cell, hole.name, 3.0), config)), 2000)
+    descend = loop.run(GuardedDescend(config, expected_surface_z_mm=hole.top_z))
+    finish(loop, descend, 2000)
+    assert "entered the hole" in descend.reason
+    loop.step(200)
+    assert isinstance(cell.robot, SimRobot)
+    z = np.array([pose[2, 3] for _, pose in cell.robot.trajectory])
+    dt = cell.robot.cycle_time
+    jerk = np.abs(np.diff(z, n=3)) / dt**3
+    assert jerk.max() <= config.motion.max_jerk_mm_s3 * 1.001
+
+
 # What fails here is the extent of the spiral, not its speed: walking it at 10 mm/s instead
 # of 4 keeps the whole 157 mm spiral to ~4500 cycles.
 @pytest.mark.parametrize(

@@ -535,7 +535,12 @@ class ControlLoop:
         if primitive.done:
             handle._finish(primitive.status, primitive.reason)
             self._active = None
-            self._brake_requested = not state.is_at_rest()
+            if not state.is_at_rest():
+                # A primitive that ends while moving may hand back its previous setpoint
+                # (it decided before advancing): commanding it would hold the arm for a
+                # cycle and let the brake set off again. The brake takes over this cycle.
+                self._brake_requested = True
+                return None
         return state
 
     def _abort_active(self, now: float, reason: str, safety: bool) -> None:
