@@ -42,7 +42,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bt_insert.config import FAULT_KINDS, Config, with_overrides
-from bt_insert.errors import InputError, Outcome
+from bt_insert.errors import DeviceError, InputError, Outcome, SafetyAbort
 from bt_insert.eval.e2e import _run_in_processes
 from bt_insert.output_dir import OutputLock, prepare_dir, write_text
 from bt_insert.sim.scene_file import load_scene
@@ -287,20 +287,42 @@ def allowed_outcomes(
     return sorted(clean | {int(Outcome.SAFETY_ABORT)})
 
 
-def check_files(folder: Path, result_code: int | None) -> list[str]:
+def jerk_allowance(config: Config) -> float:
+    """How far a stop ramp's measured jerk may exceed the limit through rounding alone.
+
+    Behind the MELFA link every setpoint crosses the wire as float32 millimetres: each
+    coordinate is rounded by up to half its spacing, and a third difference of four such
+    positions can be off by four spacings.
+
+    Args:
+        config: The episode's configuration.
+
+    Returns:
+        The allowance in mm/s^3 (0 on the direct link, which passes float64 poses).
+    """
+    if config.sim.robot_link != "melfa" and not config.sim.faults.melfa:
+        return 0.0
+    box = config.motion.workspace
+    reach = max(abs(v) for v in (*box.min_mm, *box.max_mm))
+    spacing = float(np.spacing(np.float32(reach)))
+    return 4.0 * spacing / config.cell.cycle_time_s**3
+
+
+def check_files(folder: Path, result_code: int | None, started: bool = True) -> list[str]:
     """The problems with an episode's status files.
 
     Args:
         folder: The episode's output folder.
         result_code: The exit code the run returned (None when it raised).
+        started: False when the cell could not be built: only ``summary.json`` is due.
 
     Returns:
         One line per missing, unreadable or inconsistent file; empty when all is well.
     """
     from bt_insert.status.ticklog import read_log
 
-    names = list(STATUS_FILES)
-    if shutil.which("dot") is not None:
+    names = list(STATUS_FILES) if started else ["summary.json"]
+    if started and shutil.which("dot") is not None:
         names += RENDERED_FILES
     problems = [f"{name} missing" for name in names if not (folder / name).is_file()]
     summary = folder / "summary.json"
@@ -349,8 +371,14 @@ def run_fault_episode(config: Config, spec: FaultEpisodeSpec, out_dir: Path) -> 
     reason = ""
     truth: dict[str, Any] = {}
     clock_s = 0.0
+    started = True
     try:
         result = run_episode(config, out_dir, build_cell)
+    except (DeviceError, SafetyAbort) as error:
+        # A device that fails while the cell starts: the command line's exit 3, with
+        # the summary written; nothing moved.
+        started, code = False, int(Outcome.SAFETY_ABORT)
+        reason = f"device fault while building the cell: {error}"
     except Exception as error:
         uncaught = f"{type(error).__name__}: {error}"
         reason = f"run_episode raised {uncaught}"
@@ -370,12 +398,14 @@ def run_fault_episode(config: Config, spec: FaultEpisodeSpec, out_dir: Path) -> 
     allowed = allowed_outcomes(
         config.sim.faults.active, hits, inserted, excursion_cycles > 1, config
     )
+    if not started:
+        allowed = [int(Outcome.SAFETY_ABORT)]
     jerk = monitor.get("stop_ramp_peak_jerk_mm_s3")
     link_lost = config.sim.faults.melfa and code == int(Outcome.SAFETY_ABORT) and "MELFA" in reason
     ramp_ok = (
         None
         if jerk is None or link_lost
-        else bool(jerk <= config.motion.max_jerk_mm_s3 * JERK_TOLERANCE)
+        else bool(jerk <= config.motion.max_jerk_mm_s3 * JERK_TOLERANCE + jerk_allowance(config))
     )
     exit_code = int(Outcome.ERROR) if code is None else code
     return FaultVerdict(
@@ -394,8 +424,8 @@ def run_fault_episode(config: Config, spec: FaultEpisodeSpec, out_dir: Path) -> 
         consistent=exit_code in allowed,
         uncaught=uncaught,
         false_success=exit_code == int(Outcome.INSERTED) and not inserted,
-        file_problems=check_files(out_dir, code),
-        braked=bool(monitor.get("at_rest", False)),
+        file_problems=check_files(out_dir, code, started),
+        braked=bool(monitor.get("at_rest", not started)),
         ramp_ok=ramp_ok,
         stop_ramp_jerk_mm_s3=jerk,
         force_excursion_cycles=excursion_cycles,
