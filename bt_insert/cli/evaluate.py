@@ -128,6 +128,9 @@ def cmd_eval_faults(args: argparse.Namespace) -> int:
     print(format_table(results))
     for role, path in files.items():
         print(f"{role}: {path}")
+    if results["stopped"] is not None:
+        print(f"stopped by {results['stopped']}: results.json holds the episodes run so far")
+        return int(Outcome.TERMINATED if results["stopped"] == "SIGTERM" else Outcome.INTERRUPTED)
     totals = results["totals"]
     clean = not (
         totals["uncaught"]

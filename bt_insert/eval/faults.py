@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from bt_insert.config import FAULT_KINDS, Config, with_overrides
 from bt_insert.errors import DeviceError, InputError, Outcome, SafetyAbort
-from bt_insert.eval.e2e import _run_in_processes
+from bt_insert.eval.e2e import run_episode_jobs
 from bt_insert.output_dir import OutputLock, prepare_dir, write_text
 from bt_insert.sim.scene_file import load_scene
 
@@ -665,13 +665,16 @@ def run_campaign(
     verdicts: list[FaultVerdict | None] = [None] * len(specs)
     wall0 = time.perf_counter()
 
-    def write(done: int | None = None) -> dict[str, Any]:
+    stopped: str | None = None
+
+    def write() -> dict[str, Any]:
         judged = [v for v in verdicts if v is not None]
         results = {
             **header,
             "complete": len(judged) == len(specs),
             "episodes_done": len(judged),
             "episodes_planned": len(specs),
+            "stopped": stopped,
             **summarise(judged),
             "episodes": [v.to_dict() for v in judged],
             "run": {"workers": workers, "wall_s": round(time.perf_counter() - wall0, 2)},
@@ -680,7 +683,10 @@ def run_campaign(
         return results
 
     def record(index: int, verdict: FaultVerdict) -> None:
+        nonlocal stopped
         verdicts[index] = verdict
+        if verdict.exit_code in (Outcome.INTERRUPTED, Outcome.TERMINATED) and stopped is None:
+            stopped = "SIGTERM" if verdict.exit_code == Outcome.TERMINATED else "SIGINT"
         write()
 
     with (
@@ -689,28 +695,18 @@ def run_campaign(
             total=len(specs), desc="faults", unit="episode", file=sys.stderr, disable=not progress
         ) as bar,
     ):
-        if workers == 1:
-            for spec, config, folder in zip(specs, configs, folders, strict=True):
-                bar.set_postfix_str(spec.folder)
-                try:
-                    verdict = run_fault_episode(config, spec, folder)
-                except Exception as error:
-                    verdict = lost_episode(spec, error, "judging the episode failed")
-                record(spec.index, verdict)
-                bar.update(1)
-        else:
-            jobs = [
-                (c.model_dump(mode="json"), s, str(f))
-                for c, s, f in zip(configs, specs, folders, strict=True)
-            ]
-            _run_in_processes(
-                jobs,
-                min(workers, len(jobs)),
-                record,
-                bar.update,
-                run_group=_run_fault_group_in_worker,
-                lost=lost_episode,
-            )
+        run_episode_jobs(
+            specs,
+            configs,
+            folders,
+            workers,
+            run=run_fault_episode,
+            run_group=_run_fault_group_in_worker,
+            lost=lost_episode,
+            record=record,
+            advance=bar,
+            stopped=lambda: stopped is not None,
+        )
         results = write()
         write_text(files["table"], format_table(results) + "\n")
     return results, files
