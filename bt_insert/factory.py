@@ -40,9 +40,11 @@ def connect_lockstep_rft(
     )
 
 
-REPLY_WINDOW_PERIODS = 30.0
-"""The emulated link waits this many cycles for each reply: lockstep time stands still
-while the driver waits on wall time, so the window only has to outlast a loaded host."""
+REPLY_WINDOW_PERIODS = 100.0
+"""The emulated link waits this many cycles for each reply. Lockstep time stands still
+while the driver waits on wall time, so the window only has to outlast a loaded host:
+with 30 cycles (105 ms) a campaign on a busy two-core machine saw one spurious link
+fault in 170 episodes; a reply the fault injector drops costs the whole window."""
 
 
 def connect_through_melfa(cell: Cell, config: Config) -> None:
