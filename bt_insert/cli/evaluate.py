@@ -114,17 +114,18 @@ def cmd_eval_faults(args: argparse.Namespace) -> int:
     from bt_insert.config import load_config
     from bt_insert.eval.faults import format_table, run_campaign
 
-    results, files = run_campaign(
-        Path(args.out),
-        episodes=args.episodes,
-        seed=args.seed,
-        scene=args.scene,
-        pegs=args.peg,
-        kinds=args.kind,
-        workers=args.workers,
-        base=load_config(args.config),
-        max_onset_s=args.max_onset,
-    )
+    with backend_from_args(args) as backend:
+        results, files = run_campaign(
+            Path(args.out),
+            episodes=args.episodes,
+            seed=args.seed,
+            scene=args.scene,
+            pegs=args.peg,
+            kinds=args.kind,
+            backend=backend,
+            base=load_config(args.config),
+            max_onset_s=args.max_onset,
+        )
     print(format_table(results))
     for role, path in files.items():
         print(f"{role}: {path}")
@@ -253,9 +254,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         default=20.0,
         help="latest fault onset drawn, simulated seconds (default 20)",
     )
-    faults.add_argument(
-        "--workers", type=int, default=1, help="episodes run side by side in processes"
-    )
+    add_backend_arguments(faults)
     faults.add_argument(
         "--config", default=None, help="configuration YAML to start from (its sim.faults stay)"
     )

@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from bt_insert.config import FAULT_KINDS, Config, with_overrides
 from bt_insert.errors import DeviceError, InputError, Outcome, SafetyAbort
-from bt_insert.eval.e2e import run_episode_jobs
+from bt_insert.eval.backend import Backend, EpisodeJob, EpisodeResult, LocalBackend, run_in_scratch
 from bt_insert.output_dir import OutputLock, prepare_dir, write_text
 from bt_insert.sim.scene_file import load_scene
 
@@ -435,33 +435,34 @@ def run_fault_episode(config: Config, spec: FaultEpisodeSpec, out_dir: Path) -> 
     )
 
 
-def _run_fault_group_in_worker(
-    group: list[tuple[dict[str, Any], FaultEpisodeSpec, str]],
-) -> list[tuple[int, FaultVerdict]]:
+def run_fault_job(job: EpisodeJob) -> EpisodeResult:
+    """Runs one campaign episode job wherever the backend put it (a top-level function).
+
+    Args:
+        job: A job of :func:`run_campaign`: the configuration as data and the spec as
+            ``payload["spec"]``.
+
+    Returns:
+        The verdict and the episode's files.
+    """
     from bt_insert.config import config_from_dict
 
-    done = []
-    for data, spec, folder in group:
-        try:
-            config = config_from_dict(data, "eval faults")
-            done.append((spec.index, run_fault_episode(config, spec, Path(folder))))
-        except Exception as error:
-            done.append((spec.index, lost_episode(spec, error, "the episode failed")))
-    return done
+    spec = FaultEpisodeSpec(**job.payload["spec"])
+    config = config_from_dict(job.config, "eval faults")
+    return run_in_scratch(job, lambda folder: run_fault_episode(config, spec, folder))
 
 
-def lost_episode(spec: FaultEpisodeSpec, error: BaseException, what: str) -> FaultVerdict:
-    """The verdict of an episode that produced none of its own (its process failed).
+def lost_episode(spec: FaultEpisodeSpec, reason: str) -> FaultVerdict:
+    """The verdict of an episode that produced none of its own (its worker failed).
 
     Args:
         spec: The episode.
-        error: What went wrong.
-        what: Where.
+        reason: What went wrong.
 
     Returns:
         An uncaught, inconsistent verdict.
     """
-    text = f"{what}: {type(error).__name__}: {error}"
+    text = reason
     return FaultVerdict(
         index=spec.index,
         kind=spec.kind,
@@ -623,7 +624,7 @@ def run_campaign(
     scene: str = "nuc-backpanel",
     pegs: Sequence[str] | None = None,
     kinds: Sequence[str] | None = None,
-    workers: int = 1,
+    backend: Backend | int = 1,
     base: Config | None = None,
     max_onset_s: float = 20.0,
     progress: bool = True,
@@ -637,7 +638,8 @@ def run_campaign(
         scene: Built-in scene or YAML file.
         pegs: Pegs to draw from; every hole of the scene when None.
         kinds: Fault kinds to draw from; all when None.
-        workers: Processes running episodes side by side.
+        backend: Where the episodes run (see :mod:`bt_insert.eval.backend`); a number of
+            local worker processes (1: this process).
         base: Configuration to start from; defaults when None.
         max_onset_s: Latest onset drawn.
         progress: Show a progress bar on stderr.
@@ -648,8 +650,7 @@ def run_campaign(
     Raises:
         InputError: For a bad count, scene, peg or kind.
     """
-    if workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}")
+    runner = LocalBackend(backend) if isinstance(backend, int) else backend
     base = base or Config()
     names = [h.name for h in load_scene(scene, seed=seed, randomize=False).holes]
     chosen = list(pegs) if pegs else names
@@ -677,7 +678,7 @@ def run_campaign(
             "stopped": stopped,
             **summarise(judged),
             "episodes": [v.to_dict() for v in judged],
-            "run": {"workers": workers, "wall_s": round(time.perf_counter() - wall0, 2)},
+            "run": {**runner.describe(), "wall_s": round(time.perf_counter() - wall0, 2)},
         }
         write_text(files["results"], json.dumps(results, indent=2))
         return results
@@ -695,18 +696,33 @@ def run_campaign(
             total=len(specs), desc="faults", unit="episode", file=sys.stderr, disable=not progress
         ) as bar,
     ):
-        run_episode_jobs(
-            specs,
-            configs,
-            folders,
-            workers,
-            run=run_fault_episode,
-            run_group=_run_fault_group_in_worker,
-            lost=lost_episode,
-            record=record,
-            advance=bar,
-            stopped=lambda: stopped is not None,
+        jobs = [
+            EpisodeJob(
+                index=spec.index,
+                key=f"episodes/{spec.folder}",
+                config=config.model_dump(mode="json"),
+                seed=spec.seed,
+                group=spec.index,
+                destination=str(folder),
+                payload={"spec": asdict(spec)},
+            )
+            for spec, config, folder in zip(specs, configs, folders, strict=True)
+        ]
+
+        def done(job: EpisodeJob, verdict: FaultVerdict) -> None:
+            record(job.index, verdict)
+            bar.set_postfix_str(job.key.rsplit("/", 1)[-1])
+            bar.update(1)
+
+        def lost(job: EpisodeJob, reason: str, infrastructure: bool) -> None:
+            where = "infrastructure" if infrastructure else "the episode failed"
+            done(job, lost_episode(specs[job.index], f"{where}: {reason}"))
+
+        signal = runner.run(
+            run_fault_job, jobs, out, done, lost, should_stop=lambda: stopped is not None
         )
+        if signal is not None and stopped is None:
+            stopped = "SIGTERM" if signal == Outcome.TERMINATED else "SIGINT"
         results = write()
         write_text(files["table"], format_table(results) + "\n")
     return results, files
