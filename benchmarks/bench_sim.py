@@ -6,8 +6,11 @@ on a slow or a busy machine:
 * renderings against a plain numpy pinhole back-projection of the same number of pixels
   (the least work any consumer of the image does with it);
 * a control cycle against composing and inverting one 4x4 pose in numpy (the least work
-  any control cycle does), and against the same cycle with the F/T frames on python-can's
-  ``virtual`` bus instead of the lockstep bus.
+  any control cycle does): once holding a pressing pose on the plate (``sim_cycle_us``),
+  the same cycle with the F/T frames on python-can's ``virtual`` bus instead of the
+  lockstep bus (``sim_cycle_virtual_bus_us``), and once running a spiral search in contact
+  beside a hole, where every cycle moves the setpoint and solves the contact anew
+  (``spiral_cycle_us``: primitive, contact model, simulated sensor and CAN driver).
 
 A rendering is timed casting its rays afresh (the casts the renderer keeps for a camera
 that looks again from the same pose are dropped first); ``render_overview_again_ms`` is
@@ -15,7 +18,7 @@ that second look, where only shading and noise are redone.
 
 Run: ``.venv/bin/python benchmarks/bench_sim.py``. The last line is
 ``render_overview_ms=... render_crop_ms=... render_overview_again_ms=... sim_cycle_us=...
-sim_cycle_virtual_bus_us=...``.
+sim_cycle_virtual_bus_us=... spiral_cycle_us=...``.
 """
 
 from __future__ import annotations
@@ -29,9 +32,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bt_insert.cell import CameraIntrinsics
-from bt_insert.config import Config
+from bt_insert.config import Config, with_overrides
 from bt_insert.factory import build_cell
 from bt_insert.geometry import invert, look_at, tool_down_pose
+from bt_insert.motion.control_loop import ControlLoop, MotionHandle
+from bt_insert.motion.primitives import GuardedDescend, MoveTo, SpiralSearch
 from bt_insert.sim.camera import peg_view_intrinsics
 from bt_insert.sim.export import overview_pose
 from bt_insert.sim.field_cache import RayCastSettings, clear_cache, field_cache
@@ -153,6 +158,14 @@ class PressingCell:
         return (time.perf_counter() - start) / cycles
 
 
+def _compose_invert_s() -> float:
+    T = tool_down_pose(1.0, 2.0, 3.0, 0.4)
+    start = time.perf_counter()
+    for _ in range(CYCLES):
+        invert(T) @ T
+    return (time.perf_counter() - start) / CYCLES
+
+
 def bench_cycle() -> tuple[float, float]:
     """One control cycle on the lockstep bus and on python-can's virtual bus.
 
@@ -168,11 +181,7 @@ def bench_cycle() -> tuple[float, float]:
     finally:
         lockstep.cell.close()
         virtual.cell.close()
-    T = tool_down_pose(1.0, 2.0, 3.0, 0.4)
-    start = time.perf_counter()
-    for _ in range(CYCLES):
-        invert(T) @ T
-    baseline_s = (time.perf_counter() - start) / CYCLES
+    baseline_s = _compose_invert_s()
     cycle = lockstep.cycle
     print(
         f"control cycle in contact ({lockstep.force}): {cycle_s * 1e6:.1f} us; "
@@ -187,13 +196,60 @@ def bench_cycle() -> tuple[float, float]:
     return cycle_s, virtual_s
 
 
+def _run_to_end(loop: ControlLoop, handle: MotionHandle, limit: int) -> None:
+    for _ in range(limit):
+        if handle.done:
+            return
+        loop.step(1)
+    raise RuntimeError(f"{handle.name} still running after {limit} cycles: {handle.reason}")
+
+
+def bench_spiral_cycle() -> float:
+    """Wall time of one lockstep cycle while a spiral search runs in contact beside a hole."""
+    config = with_overrides(Config(), {"sim.peg": "usb-a", "sim.seed": 3})
+    cell = build_cell(config)
+    loop = ControlLoop(cell, config)
+    try:
+        loop.start()
+        hole = cell.ground_truth.scene.hole("usb-a")
+        # 1.6 mm off along the hole's long axis: the spiral runs about three seconds on
+        # the plate next to the opening before the peg drops in.
+        x, y = hole.to_world([[1.6, 0.0]])[0]
+        above = tool_down_pose(float(x), float(y), hole.top_z + 3.0, hole.yaw)
+        _run_to_end(loop, loop.run(MoveTo(above, config)), 4000)
+        descend = loop.run(GuardedDescend(config))
+        _run_to_end(loop, descend, 4000)
+        contact = descend.metrics.contact_height_mm
+        assert contact is not None, descend.reason
+        spiral = loop.run(SpiralSearch(contact, config))
+        cycles = 0
+        start = time.perf_counter()
+        while not spiral.done and cycles < CYCLES:
+            loop.step(1)
+            cycles += 1
+        spiral_s = (time.perf_counter() - start) / cycles
+        outcome = "still searching" if not spiral.done else spiral.status.name.lower()
+    finally:
+        loop.close()
+        cell.close()
+    baseline_s = _compose_invert_s()
+    print(
+        f"control cycle of a spiral search in contact ({cycles} cycles, {outcome}): "
+        f"{spiral_s * 1e6:.1f} us; 4x4 compose+invert {baseline_s * 1e6:.2f} us; "
+        f"ratio {spiral_s / baseline_s:.0f}"
+    )
+    return spiral_s
+
+
 def main() -> None:
     overview_s, crop_s, again_s = bench_render()
     cycle_s, virtual_s = bench_cycle()
+    spiral_s = bench_spiral_cycle()
     print(
         f"render_overview_ms={overview_s * 1e3:.1f} render_crop_ms={crop_s * 1e3:.1f} "
         f"render_overview_again_ms={again_s * 1e3:.1f} "
-        f"sim_cycle_us={cycle_s * 1e6:.1f} sim_cycle_virtual_bus_us={virtual_s * 1e6:.1f}"
+        f"sim_cycle_us={cycle_s * 1e6:.1f} sim_cycle_virtual_bus_us={virtual_s * 1e6:.1f} "
+        f"spiral_cycle_us={spiral_s * 1e6:.1f}"
     )
 
 

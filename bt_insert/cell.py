@@ -413,6 +413,9 @@ class Cell:
         clock: Time source shared by all devices.
         T_tool_camera: Hand-eye transform (camera optical frame in the tool frame).
         peg_camera: Optional camera that views the grasped peg (cross-section and angled).
+        peg_seated_depth_mm: Insertion depth of the held plug (how deep its tip goes into
+            its receptacle when seated), when the cell knows it; the configuration's
+            ``insertion.seat.depth_mm`` takes precedence.
         advance: In lockstep simulation, moves the world forward by ``dt`` seconds
             (robot integration, contact, sensor frames, clock). None on a real cell.
         ground_truth: Simulator-only access to the true scene state, for tests and
@@ -434,6 +437,7 @@ class Cell:
     clock: Clock
     T_tool_camera: NDArray[np.float64]
     peg_camera: PegViewCamera | None = None
+    peg_seated_depth_mm: float | None = None
     advance: Callable[[float], None] | None = None
     ground_truth: Any = None
     closers: list[Callable[[], None]] = field(default_factory=list)

@@ -201,7 +201,112 @@ class SpiralConfig(Section):
         description="Drop below the contact height that pauses the spiral (peg falling in)",
     )
     stuck_timeout_s: float = Field(
-        1.0, gt=0, le=60, description="Paused this long without sinking further fails"
+        1.0,
+        gt=0,
+        le=60,
+        description=(
+            "Paused this long without sinking further: the spiral moves on when the peg is"
+            " free laterally, and fails when the lateral force shows it caught"
+        ),
+    )
+    jam_force_n: float = Field(
+        3.0,
+        gt=0,
+        le=100,
+        description=(
+            "Lateral force that shows the peg caught in an opening: a stuck spiral fails"
+            " instead of moving on, a moving one fails instead of dragging it"
+        ),
+    )
+
+
+class SeatConfig(Section):
+    """The force-limited push that seats a peg after it dropped in."""
+
+    force_n: float = Field(
+        12.0,
+        gt=0,
+        le=1000,
+        description=(
+            "Largest pressing force of the push; at most 80 % of safety.max_force_n, so the"
+            " force guard never trips while seating. A plug needing more ends not inserted."
+        ),
+    )
+    force_rate_n_s: float = Field(
+        25.0, gt=0, le=1000, description="Ramp of the pressing force, from the first contact on"
+    )
+    damping_n_s_per_mm: float = Field(
+        2.0,
+        gt=0,
+        le=100,
+        description=(
+            "Admittance damping of the push: stiffer than the contact hold, so the force"
+            " settles on a rigid floor without overshoot"
+        ),
+    )
+    max_speed_mm_s: float = Field(3.0, gt=0, le=100, description="Fastest descent of the push")
+    force_tolerance_n: float = Field(
+        0.5, gt=0, le=50, description="Within this of force_n the push counts as at full force"
+    )
+    depth_mm: float | None = Field(
+        None,
+        gt=0,
+        le=200,
+        description=(
+            "Depth below the contact height at which the held plug is seated (its insertion"
+            " depth, a datasheet figure). None: the cell's figure for its peg (the simulated"
+            " cell knows its plug); a real cell needs it set"
+        ),
+    )
+    depth_tolerance_mm: float = Field(
+        0.5, gt=0, le=20, description="Seated when at most this short of depth_mm"
+    )
+    settle_s: float = Field(
+        0.2,
+        gt=0,
+        le=10,
+        description="Not sinking under the full force for this long ends the push",
+    )
+    timeout_s: float = Field(10.0, gt=0, le=600, description="The push fails after this long")
+
+
+class WiggleConfig(Section):
+    """The lateral probe that checks a seated peg is held by the walls of its hole."""
+
+    travel_mm: float = Field(
+        1.2,
+        gt=0,
+        le=20,
+        description=(
+            "Largest play allowed along each axis: a leg that meets no wall within it shows"
+            " a peg that is not in a fitting hole"
+        ),
+    )
+    force_n: float = Field(
+        0.8,
+        gt=0,
+        le=100,
+        description="Lateral force against the motion that counts as a wall (above friction)",
+    )
+    speed_mm_s: float = Field(2.0, gt=0, le=100)
+    press_force_n: float = Field(
+        0.5,
+        gt=0,
+        le=100,
+        description="Pressing force held while wiggling (light: friction stays low)",
+    )
+    damping_n_s_per_mm: float = Field(
+        2.0,
+        gt=0,
+        le=100,
+        description="Admittance damping of the press: it relaxes from the seating push smoothly",
+    )
+    max_speed_mm_s: float = Field(2.0, gt=0, le=100, description="Fastest axial speed of the press")
+    settle_s: float = Field(
+        1.0,
+        gt=0,
+        le=60,
+        description="Longest wait for the press to relax to press_force_n before the probe",
     )
 
 
@@ -221,7 +326,13 @@ class InsertionConfig(Section):
         8.0, gt=0, le=200, description="Descent below the approach with no contact fails"
     )
     insertion_depth_mm: float = Field(
-        2.0, gt=0, le=100, description="Drop below the contact height that means inserted"
+        1.0,
+        gt=0,
+        le=100,
+        description=(
+            "Drop below the contact height that means the peg entered an opening (the"
+            " spiral stops; seating and verification follow)"
+        ),
     )
     surface_margin_mm: float = Field(
         3.0,
@@ -246,6 +357,8 @@ class InsertionConfig(Section):
         40.0, gt=0, le=500, description="Retract to this height above the hole"
     )
     spiral: SpiralConfig = SpiralConfig()
+    seat: SeatConfig = SeatConfig()
+    wiggle: WiggleConfig = WiggleConfig()
 
 
 class AdmittanceConfig(Section):
@@ -307,6 +420,10 @@ class SafetyConfig(Section):
     stale_periods: int = Field(
         5, ge=1, le=1000, description="Missing sensor periods before data is stale"
     )
+
+
+SEAT_SAFETY_SHARE = 0.8
+"""Largest share of ``safety.max_force_n`` the seating push may ask for."""
 
 
 RFT_MODELS = (
@@ -657,7 +774,13 @@ class SimConfig(Section):
     """The simulated cell."""
 
     scene: str = Field("nuc-backpanel", description="Built-in scene name or a YAML file")
-    peg: str = Field("hdmi", description="Name of the hole whose mating peg is held")
+    peg: str = Field(
+        "hdmi",
+        description=(
+            "The held peg: a peg of the scene file, or a hole's name (the plug that mates it,"
+            " else its negative)"
+        ),
+    )
     seed: int = Field(0, ge=0, le=2**63 - 1)
     preset: Literal["ideal", "realistic", "harsh"] = Field(
         "realistic",
@@ -684,8 +807,11 @@ class SimConfig(Section):
     yaw_stiffness_nm_per_rad: float = Field(
         0.5, gt=0, le=1e3, description="Wrist compliance about the tool axis"
     )
-    capture_yaw_deg: float = Field(
-        5.0, ge=0, le=90, description="Largest yaw error the compliance corrects"
+    tilt_stiffness_nm_per_rad: float = Field(
+        2.0, gt=0, le=1e3, description="Wrist compliance in tilt (straightening a tilted peg)"
+    )
+    friction_coefficient: float = Field(
+        0.3, ge=0, lt=1, description="Coulomb friction of the peg on the plate and hole walls"
     )
     robot_max_step_mm: float = Field(
         10.0, gt=0, le=100, description="Largest setpoint jump per cycle"
@@ -769,6 +895,18 @@ class Config(Section):
             raise ValueError(
                 f"insertion.contact_force_n + insertion.contact_force_tolerance_n = {pressing} N "
                 f"must stay below safety.max_force_n = {self.safety.max_force_n} N"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _seat_below_safety(self) -> Config:
+        # The force guard must never trip on the executive's own push: leave room for the
+        # admittance overshoot and the lateral forces of the walls.
+        limit = SEAT_SAFETY_SHARE * self.safety.max_force_n
+        if self.insertion.seat.force_n > limit:
+            raise ValueError(
+                f"insertion.seat.force_n ({self.insertion.seat.force_n} N) must be at most "
+                f"{SEAT_SAFETY_SHARE:.0%} of safety.max_force_n ({self.safety.max_force_n} N)"
             )
         return self
 

@@ -43,11 +43,16 @@ class AttemptRecord:
             hole position moved by the in-hand correction.
         in_hand_corrected: Whether the approach corrected for an in-hand estimate.
         outcome: ``running``, ``inserted`` or the failing step (``approach``, ``contact``,
-            ``spiral``, ``verify``, ``safety``).
+            ``spiral``, ``seat``, ``verify``, ``safety``).
         reason: Human-readable reason of the outcome.
         contact_height_mm: Height where contact was made, if it was.
         spiral_radius_mm: Radius reached by the spiral search.
         spiral_turns: Turns reached by the spiral search.
+        seat_depth_mm: Drop below the contact height the seating push reached.
+        seating_force_n: Largest pressing force before the peg reached its insertion
+            depth: what seating it took.
+        peak_force_n: Largest force magnitude read during the attempt.
+        wiggle_play_mm: Play between the walls along the tool's x and y axes.
         started_s: Clock time when the attempt began.
         ended_s: Clock time when it ended.
     """
@@ -65,6 +70,10 @@ class AttemptRecord:
     contact_height_mm: float | None = None
     spiral_radius_mm: float | None = None
     spiral_turns: float | None = None
+    seat_depth_mm: float | None = None
+    seating_force_n: float | None = None
+    peak_force_n: float = 0.0
+    wiggle_play_mm: tuple[float | None, float | None] | None = None
     started_s: float = 0.0
     ended_s: float | None = None
 

@@ -24,7 +24,14 @@ from bt_insert import blackboard
 from bt_insert.behaviours.context import Context
 from bt_insert.cell import Cell, GroundTruth
 from bt_insert.config import Config
-from bt_insert.errors import BtInsertError, DeviceError, InputError, Outcome, SafetyAbort
+from bt_insert.errors import (
+    BtInsertError,
+    ConfigError,
+    DeviceError,
+    InputError,
+    Outcome,
+    SafetyAbort,
+)
 from bt_insert.interrupts import StopRequests
 from bt_insert.output_dir import OutputLock, prepare_dir, sub_dir, write_text
 from bt_insert.records import AttemptRecord, BehaviourError, EpisodeBelief, InHandEstimate
@@ -671,6 +678,8 @@ def run_episode(
         InputError: If the output folder cannot be used, or the cell or a service cannot
             be built from the configuration.
         DeviceError: If a device cannot be reached.
+        ConfigError: For the insertion tree when neither ``insertion.seat.depth_mm`` nor the
+            cell gives the held plug's insertion depth (seating could not be verified).
     """
     from bt_insert.trees import insertion, perception_only
 
@@ -682,6 +691,8 @@ def run_episode(
         try:
             try:
                 context = build_context(config, build_cell)
+                if tree == "insertion":
+                    _require_insertion_depth(config, context)
             except BaseException as error:
                 _write_failed_start(folder, error)
                 raise
@@ -690,6 +701,21 @@ def run_episode(
             )
         finally:
             lock.release()
+
+
+def _require_insertion_depth(config: Config, context: Context) -> None:
+    """Refuses to insert without the plug's insertion depth; closes the context then."""
+    from bt_insert.behaviours.insertion import insertion_depth
+
+    if insertion_depth(config, context.cell) is not None:
+        return
+    context.worker.close()
+    context.loop.close()
+    context.cell.close()
+    raise ConfigError(
+        "insertion.seat.depth_mm: not set, and the cell does not know the held plug's "
+        "insertion depth; give the depth at which the plug is seated (mm)"
+    )
 
 
 def _write_failed_start(folder: Path, error: BaseException) -> None:

@@ -20,7 +20,14 @@ from three_holes import three_holes_config
 from bt_insert import blackboard
 from bt_insert.behaviours.base import MotionBehaviour
 from bt_insert.behaviours.context import Context
-from bt_insert.behaviours.insertion import Approach, Contact, Retract, Spiral, VerifyInserted
+from bt_insert.behaviours.insertion import (
+    Approach,
+    Contact,
+    Retract,
+    Seat,
+    Spiral,
+    VerifyInserted,
+)
 from bt_insert.behaviours.matching import EstimateYaw, RankHoles
 from bt_insert.behaviours.perception import CaptureViews, DetectHoles, MoveToOverview
 from bt_insert.behaviours.safety import ForceGuard
@@ -139,7 +146,7 @@ def _attempt() -> py_trees.composites.Sequence:
     return py_trees.composites.Sequence(
         "Attempt",
         memory=True,
-        children=[Retract(), Approach(0, 0), Contact(), Spiral(), VerifyInserted()],
+        children=[Retract(), Approach(0, 0), Contact(), Spiral(), Seat(), VerifyInserted()],
     )
 
 

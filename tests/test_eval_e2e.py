@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from bt_insert.config import Config
 from bt_insert.errors import InputError
 from bt_insert.eval.e2e import (
     AttemptVerdict,
@@ -72,10 +73,14 @@ def test_judge_attempt_causes(scene: Scene) -> None:
     assert (
         judge_attempt(_attempt(scene, "usb-c", 180.0, "contact"), scene, "usb-c").cause == "spiral"
     )
-    assert (
-        judge_attempt(_attempt(scene, "dc-jack", 90.0, "verify"), scene, "dc-jack").cause
-        == "spiral"
-    )
+    # In the hole at the right yaw, but the push did not seat it (or it failed the check).
+    for step in ("seat", "verify"):
+        assert judge_attempt(_attempt(scene, "dc-jack", 90.0, step), scene, "dc-jack").cause == (
+            "seat"
+        )
+    # A peg may mate several holes: any of them is right.
+    either = judge_attempt(_attempt(scene, "usb-c", 0.0, "inserted"), scene, ("usb-a", "usb-c"))
+    assert either.cause is None
     assert judge_attempt(_attempt(scene, "hdmi", 0.0, "safety"), scene, "hdmi").cause == "safety"
     inserted_elsewhere = judge_attempt(_attempt(scene, "usb-a", 0.0, "inserted"), scene, "usb-c")
     assert inserted_elsewhere.cause == "identification"
@@ -108,6 +113,8 @@ def test_final_cause_after_retries() -> None:
         final_cause([_verdict("rj45", "yaw"), _verdict("rj45", "safety")], "safety_abort", "rj45")
         == "safety"
     )
+    assert final_cause([_verdict("rj45", "yaw"), _verdict("rj45", "seat")], "x", "rj45") == "seat"
+    assert final_cause([_verdict("b", "seat")], "not_inserted", ("a", "b")) == "seat"
 
 
 def _episode(
@@ -163,7 +170,7 @@ def test_episode_specs_are_placement_major_and_checked() -> None:
     assert specs[0].seed == specs[4].seed == 7000 and specs[5].seed == 7001
     assert [s.peg for s in specs[:5]] == ["hdmi", "usb-a", "usb-c", "rj45", "dc-jack"]
     assert specs[6].folder == "p01-usb-a"
-    with pytest.raises(InputError, match="has no holes \\['vga'\\]"):
+    with pytest.raises(InputError, match="has no pegs \\['vga'\\]"):
         episode_specs("nuc-backpanel", 1, 0, ["vga"])
     with pytest.raises(InputError, match="--placements must be >= 1"):
         episode_specs("nuc-backpanel", 0, 0)
@@ -178,6 +185,15 @@ def test_two_workers_give_the_results_of_one(tmp_path: Path) -> None:
     assert parallel["n_episodes"] == 2 and set(parallel["per_connector"]) == {"dc-jack", "usb-c"}
     assert 0 <= parallel["first_attempt_success"] <= parallel["success_with_retries"] <= 2
     assert parallel["mean_sim_time_s"] > 0
+    # Every episode's error budget holds what the executive measured: the plugs here need
+    # their seating push, which stays below the force limit.
+    budget = parallel["error_budget"]
+    for episode in parallel["episodes"]:
+        if episode["success"]:
+            assert episode["error_budget"]["seating_force_n"] >= 5.0
+            assert episode["error_budget"]["peak_force_n"] < Config().safety.max_force_n
+    if parallel["success_with_retries"]:
+        assert budget["seating_force_n"]["n"] >= 1 and budget["seating_force_n"]["median"] > 5.0
     for role in ("results", "success_by_connector", "failure_breakdown", "error_budget"):
         assert files[role].is_file()
     assert parallel["preset"] == "realistic" and parallel["noise"] == "realistic"
@@ -239,7 +255,6 @@ def test_a_crashing_episode_is_isolated_and_results_are_written_as_they_come(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import bt_insert.factory
-    from bt_insert.config import Config
 
     real_build_cell = bt_insert.factory.build_cell
     seen_on_disk: list[dict[str, Any]] = []

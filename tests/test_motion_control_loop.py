@@ -20,10 +20,13 @@ from bt_insert.motion.primitives import (
     MoveTo,
     PrimitiveStatus,
     Retract,
+    SeatPush,
     SpiralSearch,
     Stop,
+    Wiggle,
     pose_error,
 )
+from bt_insert.motion.spiral import ArchimedeanSpiral
 from bt_insert.sim.robot import SimRobot
 
 
@@ -138,29 +141,59 @@ def test_guarded_descend_holds_one_newton_never_above_two(
     assert abs(-float(cell.ground_truth.wrench[2]) - 1.0) <= 0.3
 
 
+def on_the_spiral(turns: float) -> tuple[float, float]:
+    """The approach offset that puts the hole right on the spiral's path after ``turns``."""
+    point = ArchimedeanSpiral.from_config(Config().insertion.spiral).point(turns * 2 * math.pi)
+    return -float(point[0]), -float(point[1])
+
+
+# The DC plug and the USB-A plug have 0.2-0.4 mm of play: the 0.5 mm pitch of the spiral
+# finds them from anywhere. The USB-C plug has 0.05 mm: the spiral finds it where its
+# path crosses the opening, not from any offset.
 @pytest.mark.parametrize(
     ("peg", "offset"),
-    [("dc-jack", (4.5 / math.sqrt(2.0), -4.5 / math.sqrt(2.0))), ("usb-c", (1.0, -1.0))],
-    ids=["dc-jack-4.5mm", "usb-c-1.4mm"],
+    [
+        ("dc-jack", (4.5 / math.sqrt(2.0), -4.5 / math.sqrt(2.0))),
+        ("usb-a", (3.0, 0.0)),
+        ("usb-c", on_the_spiral(2.8)),
+    ],
+    ids=["dc-jack-4.5mm", "usb-a-3mm", "usb-c-1.4mm"],
 )
-def test_spiral_finds_the_hole_from_a_lateral_offset(peg: str, offset: tuple[float, float]) -> None:
+def test_spiral_finds_the_hole_from_a_lateral_offset_and_the_push_seats_it(
+    peg: str, offset: tuple[float, float]
+) -> None:
     config = sim_config(peg)
     cell = build_cell(config)
     loop = ControlLoop(cell, config)
+    truth = cell.ground_truth
+    hole = truth.scene.hole(peg)
     try:
         loop.start()
         contact = approach_and_touch(loop, cell, config, offset)
         handle = loop.run(SpiralSearch(contact, config))
         finish(loop, handle, 12_000, chunk=35)
         assert handle.status is PrimitiveStatus.SUCCEEDED, handle.reason
-        assert cell.ground_truth.inserted_hole is cell.ground_truth.scene.hole(peg)
         radius = handle.metrics.spiral_radius_mm
         assert radius == pytest.approx(math.hypot(*offset), abs=0.6)
-        assert handle.metrics.peak_force_n < config.safety.max_force_n
+        # Entered, not seated: the plug's last millimetres take the seating push.
+        assert truth.state.hole_index == hole.index and truth.inserted_hole is None
+        seat = loop.run(SeatPush(contact, truth.peg.seated_depth_mm, config))
+        finish(loop, seat, 5_000)
+        assert seat.status is PrimitiveStatus.SUCCEEDED, seat.reason
+        assert truth.inserted_hole is hole
+        # What it took is the receptacle's seating force plus some wall friction.
+        needed = seat.metrics.seating_force_n
+        assert hole.spec.seating_force_n <= needed <= hole.spec.seating_force_n + 2.5
+        assert seat.metrics.peak_force_n < config.safety.max_force_n
+        wiggle = loop.run(Wiggle(config))
+        finish(loop, wiggle, 5_000)
+        assert wiggle.status is PrimitiveStatus.SUCCEEDED, wiggle.reason
+        assert wiggle.metrics.wiggle_free is None
+        assert max(wiggle.metrics.wiggle_play_mm) < config.insertion.wiggle.travel_mm
         retract = loop.run(Retract(config.insertion.retract_height_mm, config))
         finish(loop, retract, 3000)
         assert retract.status is PrimitiveStatus.SUCCEEDED, retract.reason
-        assert cell.ground_truth.inserted_hole is None
+        assert truth.inserted_hole is None and truth.state.hole_index is None
     finally:
         loop.close()
         cell.close()
@@ -180,7 +213,42 @@ def test_a_well_aimed_peg_drops_in_during_the_descent(
     finish(loop, spiral, 10, chunk=1)
     assert spiral.status is PrimitiveStatus.SUCCEEDED, spiral.reason
     assert spiral.metrics.spiral_turns == 0.0
-    assert cell.ground_truth.inserted_hole is hole
+    assert cell.ground_truth.state.hole_index == hole.index
+
+
+@pytest.mark.parametrize("peg", ["hdmi", "usb-a", "rj45"])
+def test_a_3_deg_yaw_error_on_a_keyed_connector_does_not_insert_by_descent(peg: str) -> None:
+    # Pressing 1 N, a lead-in can turn the plug by a fraction of a degree against the
+    # wrist: at half a degree the plug drops in, at 3 degrees it stops on the rim (or, the
+    # USB-A plug, on the receptacle's tongue), far from seated.
+    depths = {}
+    for yaw_error_deg in (0.5, 3.0):
+        config = sim_config(peg, insertion={"contact_search_depth_mm": 20.0})
+        cell = build_cell(config)
+        loop = ControlLoop(cell, config)
+        try:
+            loop.start()
+            hole = cell.ground_truth.scene.hole(peg)
+            x, y = hole.xy
+            yaw = hole.yaw + math.radians(yaw_error_deg)
+            pose = tool_down_pose(float(x), float(y), hole.top_z + 3.0, yaw)
+            finish(loop, loop.run(MoveTo(pose, config)), 2000)
+            descend = loop.run(GuardedDescend(config, expected_surface_z_mm=hole.top_z))
+            finish(loop, descend, 3000)
+            assert descend.status is PrimitiveStatus.SUCCEEDED, descend.reason
+            # Then down again until it presses 1 N on whatever stops it.
+            descend = loop.run(GuardedDescend(config))
+            finish(loop, descend, 8000)
+            assert descend.status is PrimitiveStatus.SUCCEEDED, descend.reason
+            state = cell.ground_truth.state
+            assert not state.seated
+            depths[yaw_error_deg] = state.depth_mm
+        finally:
+            loop.close()
+            cell.close()
+    seated_depth = cell.ground_truth.peg.seated_depth_mm
+    assert depths[0.5] >= seated_depth - hole.spec.seating_travel_mm - 0.05
+    assert depths[3.0] <= 1.0 + 1e-6
 
 
 def test_a_motion_that_ends_while_moving_hands_over_to_the_brake_without_a_stall(

@@ -14,7 +14,7 @@ import pytest
 
 from bt_insert.cell import Wrench
 from bt_insert.config import Config, config_from_dict
-from bt_insert.errors import InputError
+from bt_insert.errors import ConfigError, InputError
 from bt_insert.geometry import (
     FloatArray,
     make_transform,
@@ -29,8 +29,10 @@ from bt_insert.motion.primitives import (
     Primitive,
     PrimitiveStatus,
     Retract,
+    SeatPush,
     SpiralSearch,
     Stop,
+    Wiggle,
     pose_error,
 )
 from bt_insert.motion.trajectory import MotionState
@@ -48,9 +50,20 @@ def flat(pose: FloatArray, t: float) -> float:
     return PLATE_Z
 
 
-def wrench_on(surface: Surface, pose: FloatArray, t: float) -> Wrench:
+Lateral = Callable[[FloatArray, float], FloatArray]
+"""World x, y force of the environment on the tool at a pose and time."""
+
+
+def no_lateral(pose: FloatArray, t: float) -> FloatArray:
+    return np.zeros(2)
+
+
+def wrench_on(
+    surface: Surface, pose: FloatArray, t: float, lateral: Lateral = no_lateral
+) -> Wrench:
     penetration = max(0.0, surface(pose, t) - pose[2, 3])
-    return Wrench(np.array([0.0, 0.0, -STIFFNESS * penetration]), np.zeros(3), t)
+    world = np.array([*lateral(pose, t), STIFFNESS * penetration])
+    return Wrench(pose[:3, :3].T @ world, np.zeros(3), t)
 
 
 def drive(
@@ -59,13 +72,15 @@ def drive(
     surface: Surface | None = None,
     max_cycles: int = 20_000,
     measured: Callable[[FloatArray], FloatArray] = lambda commanded: commanded,
+    lateral: Lateral = no_lateral,
 ) -> tuple[MotionState, FloatArray]:
     """Runs a primitive to its end; returns the last state and all commanded poses."""
     primitive.begin(start, DT, 0.0)
     pose, t, poses = start.pose, 0.0, []
     state = start
     for _ in range(max_cycles):
-        wrench = wrench_on(surface or (lambda pose, t: -math.inf), measured(pose), t)
+        surface_now = surface or (lambda pose, t: -math.inf)
+        wrench = wrench_on(surface_now, measured(pose), t, lateral)
         state = primitive.update(measured(pose), wrench, t)
         pose = state.pose
         poses.append(pose)
@@ -276,20 +291,126 @@ def test_spiral_fails_when_radius_and_turns_run_out() -> None:
     )
 
 
-def test_spiral_fails_when_the_peg_is_stuck_part_way_in() -> None:
+def test_spiral_fails_when_the_peg_is_caught_part_way_in() -> None:
     start, contact_z = contact_start(SMALL_SPIRAL)
     search = SpiralSearch(contact_z, SMALL_SPIRAL)
     centre = start.position[:2] + search.spiral.point(2 * math.pi)
-    drive(search, start, hole_at(centre, 0.3, PLATE_Z - 1.0))
+    surface = hole_at(centre, 0.3, PLATE_Z - 0.6)
+
+    def walls(pose: FloatArray, t: float) -> FloatArray:
+        # Held in the opening, the wrist deflects as the setpoint moves on: 5 N/mm.
+        if surface(pose, t) < PLATE_Z:
+            return -5.0 * (pose[:2, 3] - centre)
+        return np.zeros(2)
+
+    drive(search, start, surface, lateral=walls)
     assert search.status is PrimitiveStatus.FAILED
-    assert "stuck" in search.reason
+    assert "caught" in search.reason and "jam_force_n" in search.reason
+
+
+def test_spiral_moves_on_from_a_lead_in_it_cannot_pass() -> None:
+    start, contact_z = contact_start(SMALL_SPIRAL)
+    search = SpiralSearch(contact_z, SMALL_SPIRAL)
+    # A dip of 0.3 mm on the path (a chamfer the peg cannot get past), a hole further on.
+    dip = start.position[:2] + search.spiral.point(0.6 * 2 * math.pi)
+    hole = start.position[:2] + search.spiral.point(1.6 * 2 * math.pi)
+    in_hole = hole_at(hole, 0.3, PLATE_Z - 10.0)
+
+    def surface(pose: FloatArray, t: float) -> float:
+        if math.hypot(pose[0, 3] - dip[0], pose[1, 3] - dip[1]) < 0.3:
+            return PLATE_Z - 0.3
+        return in_hole(pose, t)
+
+    drive(search, start, surface)
+    assert search.status is PrimitiveStatus.SUCCEEDED, search.reason
+    assert search.metrics.spiral_turns == pytest.approx(1.6, abs=0.1)
+
+
+def test_seat_push_presses_to_its_bound_and_seats_a_plug_past_its_detent() -> None:
+    floor = PLATE_Z - 8.0
+    detent_top = floor + 1.5
+    passed = False
+
+    def plug_in_receptacle(pose: FloatArray, t: float) -> float:
+        # The tip rests on the detent until the push beats 9 N, then goes to the floor.
+        nonlocal passed
+        passed = passed or STIFFNESS * (detent_top - pose[2, 3]) >= 9.0
+        return floor if passed else detent_top
+
+    entered = MotionState.at_rest(tool_down_pose(0.0, 0.0, PLATE_Z - 1.0))
+    seat = SeatPush(PLATE_Z, 8.0, CONFIG)
+    _, poses = drive(seat, entered, plug_in_receptacle)
+    assert seat.status is PrimitiveStatus.SUCCEEDED, seat.reason
+    assert seat.metrics.seating_force_n == pytest.approx(9.0, abs=0.5)
+    forces = STIFFNESS * np.maximum(0.0, plug_in_receptacle(poses[-1], 0.0) - poses[:, 2, 3])
+    assert forces.max() <= CONFIG.insertion.seat.force_n + 1.0
+    assert forces[-1] == pytest.approx(CONFIG.insertion.seat.force_n, abs=0.5)
+    assert seat.metrics.depth_mm == pytest.approx(8.0 + forces[-1] / STIFFNESS, abs=0.02)
+    assert np.allclose(poses[:, :2, 3], 0.0)
+
+
+def test_seat_push_fails_when_the_allowed_force_cannot_pass_the_detent() -> None:
+    detent_top = PLATE_Z - 6.5
+    weak = config_from_dict({"insertion": {"seat": {"force_n": 7.0}}})
+    seat = SeatPush(PLATE_Z, 8.0, weak)
+    entered = MotionState.at_rest(tool_down_pose(0.0, 0.0, PLATE_Z - 1.0))
+    drive(seat, entered, lambda pose, t: detent_top)
+    assert seat.status is PrimitiveStatus.FAILED
+    assert "blocked" in seat.reason and "short of the insertion depth 8.00" in seat.reason
+    with pytest.raises(InputError, match="insertion depth"):
+        SeatPush(PLATE_Z, -1.0, CONFIG)
+
+
+def test_seat_force_must_stay_well_below_the_safety_limit() -> None:
+    with pytest.raises(ConfigError, match=r"insertion\.seat\.force_n"):
+        config_from_dict({"insertion": {"seat": {"force_n": 14.0}}})
+    config_from_dict({"insertion": {"seat": {"force_n": 14.0}}, "safety": {"max_force_n": 20.0}})
+
+
+def test_wiggle_meets_the_walls_of_a_hole_and_measures_the_play() -> None:
+    clearance, k = 0.2, 5.0
+
+    def walls(pose: FloatArray, t: float) -> FloatArray:
+        # A peg in a square hole: free within the clearance, then the wrist deflects.
+        offset = pose[:2, 3]
+        return -k * np.sign(offset) * np.maximum(0.0, np.abs(offset) - clearance)
+
+    start = MotionState.at_rest(tool_down_pose(0.05, -0.1, PLATE_Z - 5.0))
+    wiggle = Wiggle(CONFIG)
+    state, poses = drive(
+        wiggle, start, lambda pose, t: PLATE_Z - 5.0 + 0.5 / STIFFNESS, lateral=walls
+    )
+    assert wiggle.status is PrimitiveStatus.SUCCEEDED, wiggle.reason
+    assert wiggle.metrics.wiggle_free is None
+    threshold = CONFIG.insertion.wiggle.force_n
+    expected = 2 * clearance + 2 * threshold / k
+    assert wiggle.metrics.wiggle_play_mm == pytest.approx((expected, expected), abs=0.03)
+    # It ends in the middle of the play, and pushes little past the threshold (it brakes
+    # within a few cycles at its slow speed).
+    assert np.allclose(state.position[:2], 0.0, atol=0.03)
+    pushes = [np.linalg.norm(walls(p, 0.0)) for p in poses]
+    assert max(pushes) <= threshold + 0.3
+
+
+def test_wiggle_finds_no_wall_for_a_peg_resting_on_the_plate() -> None:
+    def friction(pose: FloatArray, t: float) -> FloatArray:
+        return np.array([-0.15, 0.0])  # sliding friction against +x, below the threshold
+
+    start = MotionState.at_rest(tool_down_pose(0.0, 0.0, PLATE_Z))
+    wiggle = Wiggle(CONFIG)
+    _, poses = drive(wiggle, start, flat, lateral=friction)
+    assert wiggle.status is PrimitiveStatus.SUCCEEDED
+    assert wiggle.metrics.wiggle_free == "+x"
+    assert "no wall within 1.20 mm" in wiggle.reason
+    travel = np.abs(poses[:, 0, 3]).max()
+    assert CONFIG.insertion.wiggle.travel_mm <= travel <= CONFIG.insertion.wiggle.travel_mm + 0.02
 
 
 def test_workspace_points_cover_each_primitive() -> None:
     assert np.allclose(GuardedDescend(CONFIG).workspace_points(AT_100), [[0.0, 0.0, 92.0]])
     corners = SpiralSearch(97.0, CONFIG).workspace_points(AT_100)
     assert corners[:, :2].min() == -5.0 and corners[:, :2].max() == 5.0
-    assert corners[:, 2].min() == pytest.approx(95.0)
+    assert corners[:, 2].min() == pytest.approx(97.0 - CONFIG.insertion.insertion_depth_mm)
     assert np.allclose(Retract(10.0, CONFIG).workspace_points(AT_100), [[0.0, 0.0, 110.0]])
 
 

@@ -1,7 +1,8 @@
 """The geometric scorer on views rendered by the simulator and cut by perception.
 
 Each hole of ``nuc-backpanel`` is seen by a close-up camera 150 mm straight above it and
-cropped like a detected hole; each peg is seen by the simulated peg camera. The ground
+cropped like a detected hole; each real plug of the scene is seen by the simulated peg
+camera. The ground
 truth (which hole, which yaw) is only used in the assertions.
 """
 
@@ -23,9 +24,9 @@ from bt_insert.perception.view_capture import (
 from bt_insert.perception.yaw import four_rotations, min_area_rect_theta
 from bt_insert.scoring.geometric import GeometricScorer
 from bt_insert.scoring.ranking import rank
+from bt_insert.sim import shapes
 from bt_insert.sim.camera import PegCamera
 from bt_insert.sim.field_cache import RayCastSettings
-from bt_insert.sim.peg import peg_for
 from bt_insert.sim.renderer import render
 from bt_insert.sim.scene import PlacedHole, Scene, rotational_period
 from bt_insert.sim.scene_file import load_scene
@@ -59,19 +60,21 @@ def hole_cross_view(scene: Scene, hole: PlacedHole) -> View:
 def views(scene: Scene) -> dict[str, tuple[View, ViewPair]]:
     out = {}
     for hole in scene.holes:
-        peg = peg_views_from_camera(PegCamera(peg_for(hole.spec), VirtualClock()), CONFIG)
+        peg = peg_views_from_camera(PegCamera(scene.peg(hole.name), VirtualClock()), CONFIG)
         out[hole.name] = (hole_cross_view(scene, hole), peg)
     return out
 
 
-def test_every_peg_finds_its_hole(views: dict[str, tuple[View, ViewPair]]) -> None:
+def test_every_plug_finds_its_receptacle(views: dict[str, tuple[View, ViewPair]]) -> None:
     names = list(views)
     holes = [ViewPair(cross, cross) for cross, _ in views.values()]  # only cross views are read
     scorer = GeometricScorer()
     for name, (_, peg) in views.items():
         answers = scorer.score_holes(peg, holes)
         assert names[rank(answers)[0]] == name
-        assert [a.yes for a in answers] == [n == name for n in names], name
+        # No other receptacle is taken for a fit. (A plug is smaller than its opening, so
+        # the fit of a USB-A plug in its roomy receptacle can fall short of a sure Yes.)
+        assert not any(a.yes for n, a in zip(names, answers, strict=True) if n != name), name
 
 
 def test_every_peg_finds_its_yaw(scene: Scene, views: dict[str, tuple[View, ViewPair]]) -> None:
@@ -88,3 +91,21 @@ def test_every_peg_finds_its_yaw(scene: Scene, views: dict[str, tuple[View, View
         # phi = theta + rotation must equal the hole's yaw modulo its symmetry period.
         error = (theta + 90.0 * best - math.degrees(hole.yaw) + period / 2) % period - period / 2
         assert abs(error) < 10.0, f"{name}: rotation {90 * best} off by {error:.1f} degrees"
+
+
+def test_a_plug_silhouette_is_its_mating_front_not_its_housing(
+    scene: Scene, views: dict[str, tuple[View, ViewPair]]
+) -> None:
+    # The housing behind the plug's front enters no opening: the scorer's peg outline is
+    # the shell (with the recesses it frames), whatever the housing's size.
+    scorer = GeometricScorer()
+    for name in ("hdmi", "usb-a", "dc-jack"):
+        cross, peg_views = views[name]
+        plug = scene.peg(name)
+        assert plug.housing is not None
+        peg_sil, _ = scorer.silhouettes(peg_views.cross, cross)
+        area = float(peg_sil.outline.sum()) * scorer.grid_mm**2
+        front = abs(shapes.area(plug.outline_mm))
+        housing = abs(shapes.area(plug.housing.outline_mm))
+        assert abs(area - front) < 0.25 * front, (name, area, front)
+        assert area < 0.5 * (front + housing), (name, area, housing)

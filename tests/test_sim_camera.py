@@ -105,13 +105,13 @@ def test_wrist_camera_refuses_bad_input(scene: Scene) -> None:
         SimCamera(scene, robot, np.eye(4), SMALL, VirtualClock(), noise="grainy")
 
 
-def tip_face(peg: PegSpec, step: float = 0.02) -> tuple[float, np.ndarray]:
-    """Area and centroid of the peg's face in the tip plane, from a fine sampling."""
+def cross_section(peg: PegSpec, step: float = 0.02) -> tuple[float, np.ndarray]:
+    """Area and centroid of the peg's cross-section, recesses included, finely sampled."""
     x0, y0, x1, y1 = shapes.bounds(np.vstack(peg.footprint))
     gx, gy = np.meshgrid(np.arange(x0, x1, step) + step / 2, np.arange(y0, y1, step) + step / 2)
     points = np.column_stack([gx.ravel(), gy.ravel()])
-    on_face = peg.profile(points) == 0.0
-    return on_face.sum() * step**2, points[on_face].mean(axis=0)
+    on_peg = np.isfinite(peg.profile(points))
+    return on_peg.sum() * step**2, points[on_peg].mean(axis=0)
 
 
 @pytest.mark.parametrize("name", ["hdmi", "usb-a", "usb-c", "rj45", "dc-jack"])
@@ -122,8 +122,11 @@ def test_peg_cross_view_shows_the_tip_face_at_scale(scene: Scene, name: str) -> 
     assert frame.timestamp == 3.0
     labels = camera.last_labels
     assert labels is not None
+    # The tip face is at the camera distance; a recess (the tongue's) lies behind it.
     face = (labels == LABEL_PEG) & (frame.depth_mm == round(camera.distance_mm))
-    area_mm2, centroid_mm = tip_face(peg)
+    assert face.any() and np.all(frame.depth_mm[labels == LABEL_PEG] >= camera.distance_mm - 1)
+    face = labels == LABEL_PEG
+    area_mm2, centroid_mm = cross_section(peg)
     assert face.sum() == pytest.approx(area_mm2 / camera.mm_per_px**2, rel=0.05)
     # The peg origin (tip centre) is on the optical axis; the view is mirrored in x.
     vs, us = np.nonzero(face)

@@ -83,15 +83,26 @@ def test_descent_onto_the_plate_reads_the_spring_force_through_can(cell: Cell) -
     assert len(cell.robot.trajectory) == 50  # bounded record
 
 
-def test_aligned_descent_inserts_the_peg(cell: Cell) -> None:
+def test_aligned_descent_seats_the_plug_when_pushed_past_its_seating_force(cell: Cell) -> None:
     truth = cell.ground_truth
     hole = truth.peg_hole
+    seated = truth.peg.seated_depth_mm
     top = truth.scene.plate.top_z
+    stiffness = Config().sim.contact_stiffness_n_per_mm
     _move(cell, np.array([*hole.xy, top + 3.0]), hole.yaw, 200)
-    _move(cell, np.array([*hole.xy, top - hole.spec.depth_mm - 0.05]), hole.yaw, 800)
+    # Pressing 7 N at the spring contacts of a receptacle that takes 9 N: the plug stops.
+    contacts = seated - hole.spec.seating_travel_mm
+    _move(cell, np.array([*hole.xy, top - contacts - 7.0 / stiffness]), hole.yaw, 800)
+    assert truth.state.hole_index == hole.index and truth.inserted_hole is None
+    assert truth.depth_mm == pytest.approx(contacts, abs=0.03)
+    assert 6.0 < -truth.wrench[2] < hole.spec.seating_force_n
+    _move(cell, np.array([*hole.xy, top - seated - 12.0 / stiffness]), hole.yaw, 200)
     assert truth.inserted_hole is hole
     assert truth.state.seated
-    assert truth.depth_mm == pytest.approx(hole.spec.depth_mm)
+    assert truth.depth_mm == pytest.approx(seated)
+    summary = truth.summary()
+    assert summary["inserted_hole"] == summary["engaged_hole"] == hole.name
+    assert summary["mating_holes"] == [hole.name] and summary["peg"] == "usb-a"
 
 
 def test_injected_force_reaches_the_driver_and_expires(cell: Cell) -> None:
@@ -150,5 +161,5 @@ def test_cells_side_by_side_do_not_cross_talk() -> None:
 
 
 def test_unknown_peg_is_an_input_error() -> None:
-    with pytest.raises(InputError, match="no hole 'vga'"):
+    with pytest.raises(InputError, match="no peg 'vga'"):
         build_cell(with_overrides(Config(), {"sim.peg": "vga"}))

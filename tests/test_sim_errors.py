@@ -236,7 +236,10 @@ def test_the_error_budget_compares_the_belief_with_the_truth() -> None:
     try:
         truth = cell.ground_truth
         assert isinstance(truth, GroundTruth)
-        estimate = InHandEstimate((0.3, -0.4), math.radians(0.5), True, 500)
+        # The real USB-A plug's shell sits off the tool centre line: the true silhouette
+        # centre is its footprint centroid, the estimate is 0.5 mm from it.
+        cx, cy = (float(v) for v in truth.peg.footprint_centroid)
+        estimate = InHandEstimate((cx + 0.3, cy - 0.4), math.radians(0.5), True, 500)
         budget = truth.error_budget(_believed(truth, 0.8, 2.0, estimate))
         assert budget["hole"] == "usb-a"
         assert budget["localisation_error_mm"] == pytest.approx(0.8, abs=0.01)
@@ -246,7 +249,8 @@ def test_the_error_budget_compares_the_belief_with_the_truth() -> None:
         assert budget["insertion_offset_mm"] == pytest.approx(0.8, abs=1e-3)
         assert budget["insertion_yaw_error_deg"] == pytest.approx(0.0, abs=1e-6)
         assert budget["spiral_radius_mm"] == 0.7
-        assert budget["peak_force_n"] is None and budget["seating_force_n"] is None
+        # The forces come from the attempt record (none were read in this hand-made one).
+        assert budget["peak_force_n"] == 0.0 and budget["seating_force_n"] is None
         empty = truth.error_budget(EpisodeBelief((), (), None))
         assert empty["hole"] is None and empty["localisation_error_mm"] is None
     finally:

@@ -10,9 +10,11 @@ import pytest
 import yaml
 
 from bt_insert.errors import InputError
+from bt_insert.geometry import tool_down_pose
 from bt_insert.sim import shapes
+from bt_insert.sim.contact import ContactModel
 from bt_insert.sim.heightfield import LABEL_CLUTTER, LABEL_PEG, LABEL_PLATE, LABEL_TABLE
-from bt_insert.sim.peg import RECESS_MARGIN_MM, peg_for, peg_heightfield
+from bt_insert.sim.peg import RECESS_MARGIN_MM, peg_for, peg_heightfield, seated_depth_in
 from bt_insert.sim.scene_file import builtin_scene_names, load_scene, scene_from_dict
 
 
@@ -152,7 +154,7 @@ def test_height_field_values(nuc) -> None:
     points = np.vstack(
         [
             nuc.plate.T_world_plate[:2, 3] + [0.0, 25.0],  # plate, between the holes
-            usb_c.xy,  # USB-C floor
+            usb_c.to_world([[0.0, 0.9]])[0],  # USB-C floor beside the tongue
             usb_a.to_world([[0.0, 1.1]])[0],  # USB-A tongue top
             usb_a.to_world([[0.0, -2.0]])[0],  # USB-A floor beside the tongue
             rj45.to_world([[0.0, 4.3]])[0],  # RJ45 latch slot outside the main outline
@@ -196,7 +198,7 @@ def test_height_field_is_vectorised_over_many_points(nuc) -> None:
     points = nuc.plate.T_world_plate[:2, 3] + rng.uniform(-100, 100, (200_000, 2))
     z = nuc.height(points)
     assert z.shape == (200_000,)
-    depths = (0.0, 1.0, 1.5, 7.0, 8.0, 9.0, 10.0, 14.0)
+    depths = (0.0, 1.0, 1.2, 1.5, 7.0, 8.0, 9.0, 10.0, 14.0)
     levels = {0.0, *(c.top_z for c in nuc.clutter), *(nuc.plate.top_z - d for d in depths)}
     assert set(np.unique(z)) <= levels
     assert np.count_nonzero(z < nuc.plate.top_z - 0.5) > 0
@@ -291,3 +293,203 @@ def test_peg_heightfield_shows_the_tip_face_and_recesses(nuc) -> None:
     assert field.z_range == (-peg.length_mm, 0.0)
     (region,) = field.detail_regions()
     assert region.label == LABEL_PEG and region.xmax == pytest.approx(2.95, abs=1e-3)
+
+
+# --- plugs apart from holes --------------------------------------------------------------
+
+
+def test_holes_without_plugs_get_their_negatives(nuc) -> None:
+    for name in ("printed", "puzzle"):
+        scene = load_scene(name)
+        assert not scene.plugs
+        for hole, peg in zip(scene.holes, scene.pegs, strict=True):
+            assert peg.name == hole.name and peg.mates == (hole.name,)
+            assert peg.seated_depth_mm == hole.spec.depth_mm
+            assert hole.spec.seating_force_n == 0.0
+    # A scene file's own plugs replace the negatives of the holes they mate.
+    assert [p.description.startswith("negative") for p in nuc.pegs] == [False] * 5
+
+
+def test_the_built_in_plugs_are_modelled_on_the_real_ones(nuc) -> None:
+    usb_a = nuc.peg("usb-a")
+    # Shell face, contact plate 0.3 mm back, the cavity the tongue goes into, the housing.
+    points = np.array([[5.85, 0.3], [0.0, -0.85], [0.0, 1.1], [7.5, 0.3], [9.0, 0.0]])
+    profile = usb_a.profile(points)
+    np.testing.assert_allclose(profile[:4], [0.0, 0.3, 9.5, 10.0])
+    assert np.isnan(profile[4])
+    assert usb_a.symmetry == pytest.approx(2 * math.pi)  # keyed by its contact plate
+    assert nuc.peg("usb-c").symmetry == pytest.approx(math.pi)
+    assert nuc.peg("dc-jack").symmetry == 0.0
+    (latch,) = nuc.peg("rj45").tabs
+    assert latch.height_mm == pytest.approx(2.0)
+    for peg in nuc.pegs:
+        assert seated_depth_in(peg, nuc.hole(peg.name).spec) == pytest.approx(
+            peg.seated_depth_mm, abs=1e-6
+        )
+
+
+def _mains_scene() -> dict:
+    """A NEMA 5-15 socket: one hole, three openings; its plug stands on two blades and a pin."""
+    return {
+        "name": "mains",
+        "plate": {"size_mm": [80.0, 60.0], "top_z_mm": 70.0},
+        "holes": [
+            {
+                "name": "nema-5-15",
+                "at": [0.0, 0.0],
+                "depth_mm": 18.0,
+                "seating_force_n": 15.0,
+                "seating_travel_mm": 3.0,
+                "outline": {"rect": [2.0, 7.9], "at": [-6.35, 0.0]},
+                "features": [
+                    {
+                        "name": "neutral",
+                        "kind": "opening",
+                        "depth_mm": 18.0,
+                        "outline": {"rect": [2.0, 9.5], "at": [6.35, 0.0]},
+                    },
+                    {
+                        "name": "ground",
+                        "kind": "opening",
+                        "depth_mm": 20.0,
+                        "outline": {"circle": 5.3, "at": [0.0, -11.0]},
+                    },
+                ],
+            }
+        ],
+        "pegs": [
+            {
+                "name": "nema-plug",
+                "mates": ["nema-5-15"],
+                "outline": {"rect": [30.0, 36.0], "at": [0.0, -4.0]},
+                "mating_length_mm": 18.7,
+                "length_mm": 40.0,
+                "features": [
+                    {
+                        "name": "hot",
+                        "kind": "protrusion",
+                        "length_mm": 15.9,
+                        "outline": {"rect": [1.5, 6.3], "at": [-6.35, 0.0]},
+                    },
+                    {
+                        "name": "neutral",
+                        "kind": "protrusion",
+                        "length_mm": 15.9,
+                        "outline": {"rect": [1.5, 7.9], "at": [6.35, 0.0]},
+                    },
+                    {
+                        "name": "ground",
+                        "kind": "protrusion",
+                        "length_mm": 18.7,
+                        "outline": {"circle": 4.8, "at": [0.0, -11.0]},
+                    },
+                ],
+            }
+        ],
+    }
+
+
+def test_a_mains_socket_is_one_hole_with_three_openings_and_one_plug() -> None:
+    scene = scene_from_dict(_mains_scene(), "mains.yaml")
+    (hole,) = scene.holes
+    assert len(hole.spec.cavities) == 3
+    plug = scene.peg("nema-5-15")  # the plug that mates the socket, found by the hole's name
+    assert plug.name == "nema-plug" and plug.face_mm == pytest.approx(18.7)
+    # The ground pin is longest: its end is the tip; the blades end 2.8 mm behind it.
+    assert sorted(p.height_mm for p in plug.protrusions) == pytest.approx([0.0, 2.8, 2.8])
+    model = ContactModel(scene, plug)
+    x, y = hole.xy
+    top = scene.plate.top_z
+    for z in np.arange(top + 0.5, top - 20.5, -0.02):
+        state = model.update(tool_down_pose(float(x), float(y), z, hole.yaw))
+    # 15 N of blade contacts to pass: pressed far enough the face comes down on the plate.
+    assert state.seated and state.depth_mm == pytest.approx(18.7, abs=0.01)
+    data = _mains_scene()
+    data["holes"][0]["features"][0]["outline"] = {"rect": [2.0, 9.5], "at": [-5.5, 0.0]}
+    with pytest.raises(InputError, match=r"features\.0\.outline: opening 'neutral' overlaps"):
+        scene_from_dict(data, "mains.yaml")
+
+
+def test_a_decoy_mates_no_hole() -> None:
+    scene = load_scene(str(Path(__file__).parent / "data" / "decoy.yaml"))
+    decoy = scene.peg("mini-hdmi")
+    assert decoy.is_decoy and scene.mating_holes(decoy) == ()
+    assert decoy.seated_depth_mm == 7.0
+    # A decoy's frame is its own body's centroid.
+    assert np.allclose(shapes.centroid(decoy.outline_mm), 0.0, atol=1e-9)
+
+
+def test_identical_holes_mate_the_same_peg() -> None:
+    twins = load_scene(str(Path(__file__).parent / "data" / "twin-usb.yaml"))
+    peg = twins.peg("usb-a-left")
+    assert [h.name for h in twins.mating_holes(peg)] == ["usb-a-left", "usb-a-right"]
+    assert twins.peg("hdmi").mates == ("hdmi",)
+    data = yaml.safe_load((Path(__file__).parent / "data" / "twin-usb.yaml").read_text())
+    data["pegs"] = [
+        {
+            "name": "usb-plug",
+            "mates": ["usb-a-left", "usb-a-right"],
+            "outline": {"rect": [12.0, 5.2]},
+            "mating_length_mm": 10.0,
+            "features": [
+                {
+                    "name": "cavity",
+                    "kind": "recess",
+                    "depth_mm": 9.5,
+                    "outline": {"rect": [11.4, 2.4], "at": [0.0, 1.1]},
+                },
+            ],
+        }
+    ]
+    scene = scene_from_dict(data, "twins.yaml")
+    assert scene.peg("usb-a-right").name == "usb-plug"
+    assert [p.name for p in scene.pegs] == ["usb-plug", "hdmi"]
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"mates": ["nope"]}, r"pegs\.0\.mates\.0: no hole 'nope'"),
+        ({"mating_length_mm": 12.0}, r"pegs\.0\.mating_length_mm: plug 'slot-plug' seats 6\.00"),
+        ({"outline": {"rect": [10.0, 4.0]}}, r"seats .* has no play|moved by"),
+        (
+            {
+                "features": [
+                    {
+                        "name": "x",
+                        "kind": "recess",
+                        "length_mm": 2.0,
+                        "outline": {"rect": [1.0, 1.0]},
+                    }
+                ]
+            },
+            r"pegs\.0\.features\.0: Value error, a recess takes depth_mm",
+        ),
+        ({"name": "bore"}, r"pegs\.0\.name: peg 'bore' is named after a hole it does not mate"),
+    ],
+)
+def test_bad_plugs_are_rejected_with_their_key_path(change: dict, message: str) -> None:
+    data = _minimal_scene()
+    plug = {
+        "name": "slot-plug",
+        "mates": ["slot"],
+        "outline": {"rect": [9.6, 3.6]},
+        "mating_length_mm": 6.0,
+        "features": [
+            {"name": "rib", "kind": "recess", "depth_mm": 5.5, "outline": {"rect": [6.4, 1.4]}}
+        ],
+    }
+    plug.update(change)
+    data["pegs"] = [plug]
+    with pytest.raises(InputError, match=message):
+        scene_from_dict(data, "bad.yaml")
+
+
+def test_seating_defaults_and_bounds() -> None:
+    scene = scene_from_dict(_minimal_scene(), "ok.yaml")
+    assert scene.hole("slot").spec.seating_force_n == 0.0
+    assert scene.hole("bore").spec.seating_travel_mm == pytest.approx(1.5)
+    data = _minimal_scene()
+    data["holes"][1]["seating_travel_mm"] = 9.0
+    with pytest.raises(InputError, match=r"holes\.1\.seating_travel_mm: 9\.0 mm is deeper"):
+        scene_from_dict(data, "bad.yaml")

@@ -11,7 +11,7 @@
                 ├── Estimate Yaw K
                 └── Try Yaws K (Selector, memory)    up to N_SE2 yaws, best first
                     └── Attempt K J (Sequence, memory):
-                        Retract, Approach K J, Contact, Spiral, Verify Inserted
+                        Retract, Approach K J, Contact, Spiral, Seat, Verify Inserted
 
 Selectors keep memory so a hypothesis that failed is never re-run; every attempt starts
 with a retract to the safe height, so the next hypothesis begins clear of the plate.
@@ -21,7 +21,14 @@ from __future__ import annotations
 
 import py_trees
 
-from bt_insert.behaviours.insertion import Approach, Contact, Retract, Spiral, VerifyInserted
+from bt_insert.behaviours.insertion import (
+    Approach,
+    Contact,
+    Retract,
+    Seat,
+    Spiral,
+    VerifyInserted,
+)
 from bt_insert.behaviours.matching import EstimateYaw, RankHoles
 from bt_insert.behaviours.perception import CaptureViews, DetectHoles, MoveToOverview
 from bt_insert.behaviours.safety import ForceGuard
@@ -52,7 +59,7 @@ def create_attempt(hole_rank: int, yaw_rank: int) -> py_trees.composites.Sequenc
         yaw_rank: Rank of the yaw (0 = best).
 
     Returns:
-        Retract, approach, contact, spiral, verify.
+        Retract, approach, contact, spiral, seat, verify.
     """
     suffix = f"{hole_rank + 1} {yaw_rank + 1}"
     return py_trees.composites.Sequence(
@@ -63,6 +70,7 @@ def create_attempt(hole_rank: int, yaw_rank: int) -> py_trees.composites.Sequenc
             Approach(hole_rank, yaw_rank),
             Contact(f"Contact {suffix}"),
             Spiral(f"Spiral {suffix}"),
+            Seat(f"Seat {suffix}"),
             VerifyInserted(f"Verify Inserted {suffix}"),
         ],
     )

@@ -26,7 +26,7 @@ from bt_insert.records import AttemptRecord
 RUNNING = "running"
 """Outcome of an attempt that has not ended yet."""
 
-IN_CONTACT_OUTCOMES: tuple[str, ...] = ("contact", "spiral")
+IN_CONTACT_OUTCOMES: tuple[str, ...] = ("contact", "spiral", "seat", "verify")
 """Outcomes of the steps that end pressed against the plate: a safety fault that follows
 overrides them, since it is most likely what they ran into."""
 

@@ -1,8 +1,13 @@
-"""Insertion behaviours: retract, approach, contact, spiral search and verification.
+"""Insertion behaviours: retract, approach, contact, spiral search, seating and verification.
 
 Approach begins an :class:`~bt_insert.records.AttemptRecord` through the context's
 :class:`~bt_insert.behaviours.attempts.AttemptLog`; the later steps report into it, so the
 runner can report every attempt with its hole, yaw and how it ended.
+
+Success is claimed only from what the cell observes: after the spiral the peg has merely
+*entered* an opening; Seat pushes it home under a bounded force, and Verify Inserted asks
+that it reached the plug's insertion depth and that a small lateral wiggle meets the
+walls (:mod:`bt_insert.motion.depth` holds the one definition of both depths).
 """
 
 from __future__ import annotations
@@ -11,15 +16,25 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-import numpy as np
 from py_trees.common import Status
 
 from bt_insert import blackboard
-from bt_insert.behaviours.base import ContextBehaviour, MotionBehaviour
+from bt_insert.behaviours.base import MotionBehaviour
+from bt_insert.behaviours.context import Context
+from bt_insert.cell import Cell
+from bt_insert.config import Config
 from bt_insert.errors import InputError
 from bt_insert.geometry import tool_down_pose, tool_yaw, wrap_angle
 from bt_insert.motion.control_loop import MotionHandle
-from bt_insert.motion.primitives import GuardedDescend, MoveTo, Primitive, SpiralSearch
+from bt_insert.motion.depth import drop_below_contact, is_seated
+from bt_insert.motion.primitives import (
+    GuardedDescend,
+    MoveTo,
+    Primitive,
+    SeatPush,
+    SpiralSearch,
+    Wiggle,
+)
 from bt_insert.motion.primitives import Retract as RetractPrimitive
 from bt_insert.perception.in_hand import corrected_tool_target
 
@@ -37,8 +52,35 @@ def nearest_equivalent_yaw(target: float, current: float) -> float:
     return current + wrap_angle(target - current)
 
 
+def insertion_depth(config: Config, cell: Cell) -> float | None:
+    """The held plug's insertion depth: ``insertion.seat.depth_mm``, else the cell's figure.
+
+    Args:
+        config: Full configuration.
+        cell: The cell.
+
+    Returns:
+        The depth in mm, or None when neither knows it.
+    """
+    configured = config.insertion.seat.depth_mm
+    return configured if configured is not None else cell.peg_seated_depth_mm
+
+
+def _required_insertion_depth(context: Context) -> float:
+    depth = insertion_depth(context.config, context.cell)
+    if depth is None:
+        raise InputError(
+            "insertion.seat.depth_mm is not set and the cell does not know the held plug's "
+            "insertion depth: seating cannot be verified"
+        )
+    return depth
+
+
 class AttemptStep(MotionBehaviour):
     """A motion step of an insertion attempt: its failure ends the running attempt.
+
+    Every step reports the largest force its primitive read into the attempt's
+    ``peak_force_n``.
 
     Attributes:
         step: The attempt's outcome when this step fails (``approach``, ``contact``, ...);
@@ -47,8 +89,16 @@ class AttemptStep(MotionBehaviour):
 
     step: ClassVar[str]
 
+    def report_peak(self) -> None:
+        """Raises the running attempt's peak force to this step's, if higher."""
+        record = self.context.attempts.running()
+        if record is not None and self.handle is not None:
+            peak = max(record.peak_force_n, float(self.handle.metrics.peak_force_n))
+            self.context.attempts.report(peak_force_n=peak)
+
     def on_failure(self, reason: str) -> None:
         """Ends the running attempt with this step (or ``safety``) as its outcome."""
+        self.report_peak()
         safety = self.handle is not None and self.handle.safety
         self.context.attempts.close("safety" if safety else self.step, reason)
 
@@ -194,6 +244,7 @@ class Contact(AttemptStep):
         height = handle.metrics.contact_height_mm
         if height is None:
             raise RuntimeError(f"{handle.name} succeeded without a contact height")
+        self.report_peak()
         self.board.contact_height_mm = height
         self.context.attempts.report(contact_height_mm=height)
         self.feedback_message = f"z={height:.2f} mm: {handle.reason}"
@@ -220,6 +271,7 @@ class Spiral(AttemptStep):
 
     def _report_metrics(self) -> None:
         if self.handle is not None:
+            self.report_peak()
             metrics = self.handle.metrics
             self.context.attempts.report(
                 spiral_radius_mm=float(metrics.spiral_radius_mm),
@@ -238,30 +290,92 @@ class Spiral(AttemptStep):
         super().on_failure(reason)
 
 
-class VerifyInserted(ContextBehaviour):
-    """Checks the tool sits below the contact height by the insertion depth."""
+class Seat(AttemptStep):
+    """Pushes the entered peg home with a force-limited press (see :class:`SeatPush`)."""
+
+    step = "seat"
+
+    def __init__(self, name: str = "Seat") -> None:
+        super().__init__(name)
+        self.board = blackboard.attach(self, read=("contact_height_mm",))
+
+    def make_primitive(self) -> Primitive:
+        """A SeatPush from the contact height to the plug's insertion depth."""
+        depth = _required_insertion_depth(self.context)
+        return SeatPush(float(self.board.contact_height_mm), depth, self.context.config)
+
+    def progress(self, handle: MotionHandle) -> str:
+        """Feedback while pushing."""
+        return f"{handle.metrics.depth_mm or 0.0:.2f} mm in"
+
+    def _report_metrics(self) -> None:
+        if self.handle is not None:
+            self.report_peak()
+            metrics = self.handle.metrics
+            self.context.attempts.report(
+                seat_depth_mm=metrics.depth_mm, seating_force_n=metrics.seating_force_n
+            )
+
+    def on_success(self, handle: MotionHandle) -> Status:
+        """Records the depth and the force it took."""
+        self._report_metrics()
+        self.feedback_message = handle.reason
+        return Status.SUCCESS
+
+    def on_failure(self, reason: str) -> None:
+        """Records the depth and the force, and ends the attempt."""
+        self._report_metrics()
+        super().on_failure(reason)
+
+
+class VerifyInserted(AttemptStep):
+    """Confirms the peg is seated: at the plug's insertion depth, and held by walls.
+
+    The depth is the measured drop below the contact height
+    (:func:`~bt_insert.motion.depth.is_seated`) where the probe ended, under its light
+    press; the walls are found by a small force-guarded
+    :class:`~bt_insert.motion.primitives.Wiggle`. A peg resting on the plate or partly in
+    a larger opening moves on where a seated one meets its walls within
+    ``insertion.wiggle.travel_mm``. Sets ``inserted`` on success.
+    """
+
+    step = "verify"
 
     def __init__(self, name: str = "Verify Inserted") -> None:
         super().__init__(name)
         self.board = blackboard.attach(self, read=("contact_height_mm",), write=("inserted",))
+        self._expected = math.nan
 
-    def update(self) -> Status:
-        """Compares the measured tool height with the contact height."""
-        insertion = self.context.config.insertion
-        contact_z = float(self.board.contact_height_mm)
+    def make_primitive(self) -> Primitive:
+        """A Wiggle."""
+        self._expected = _required_insertion_depth(self.context)
+        return Wiggle(self.context.config)
+
+    def progress(self, handle: MotionHandle) -> str:
+        """Feedback while wiggling."""
+        return "probing the walls"
+
+    def on_success(self, handle: MotionHandle) -> Status:
+        """Judges the depth and the walls; a verdict of not inserted fails the behaviour."""
+        metrics = handle.metrics
+        self.report_peak()
+        self.context.attempts.report(wiggle_play_mm=metrics.wiggle_play_mm)
         z = float(self.context.cell.robot.read_pose()[2, 3])
-        drop = contact_z - z
-        # A small allowance: the admittance law settles the peg a little above the target depth.
-        if drop >= 0.9 * insertion.insertion_depth_mm and np.isfinite(drop):
+        drop = drop_below_contact(float(self.board.contact_height_mm), z)
+        depth_ok = is_seated(drop, self._expected, self.context.config.insertion.seat)
+        if depth_ok and metrics.wiggle_free is None:
+            px, py = metrics.wiggle_play_mm
+            reason = (
+                f"seated: {drop:.2f} mm below contact (insertion depth "
+                f"{self._expected:.2f} mm), walls met with {px:.2f} / {py:.2f} mm play"
+            )
             self.board.inserted = True
-            self.context.attempts.close("inserted", f"{drop:.2f} mm below contact")
-            self.feedback_message = f"inserted: {drop:.2f} mm below contact"
+            self.context.attempts.close("inserted", reason)
+            self.feedback_message = reason
             return Status.SUCCESS
-        self.feedback_message = (
-            f"only {drop:.2f} mm below contact, need {insertion.insertion_depth_mm:.2f}"
-        )
+        if not depth_ok:
+            reason = f"only {drop:.2f} mm below contact, insertion depth {self._expected:.2f} mm"
+        else:
+            reason = f"not held by walls: {handle.reason}"
+        self.feedback_message = reason
         return Status.FAILURE
-
-    def on_failure(self, reason: str) -> None:
-        """Ends the running attempt as not verified."""
-        self.context.attempts.close("verify", reason)

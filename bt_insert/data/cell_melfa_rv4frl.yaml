@@ -76,6 +76,11 @@ insertion:
   spiral:
     max_radius_mm: 5.0
     turns: 10.0
+  seat:
+    # The held plug's insertion depth: how deep it goes into its receptacle when seated
+    # (its datasheet's mating length; 8 mm is an HDMI plug). Seated is judged against it.
+    depth_mm: 8.0
+    force_n: 12.0               # the push that seats it; at most 80 % of safety.max_force_n
 
 motion:
   max_velocity_mm_s: 150.0      # x 3.5 ms = 0.53 mm per cycle, within robot.max_step_mm

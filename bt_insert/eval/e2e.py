@@ -1,8 +1,9 @@
 """The end-to-end benchmark: the full insertion tree on every (placement, peg) pair.
 
 A *placement* is one seeded random pose of the scene's plate (``sim.seed``); for every
-placement, each hole's mating peg is held in turn and the whole tree runs in lockstep
-simulation, as in the paper's 12 placements x 5 pegs. The cell's errors follow
+placement, each peg of the scene that mates a hole (the scene file's plugs, else the
+holes' negatives) is held in turn and the whole tree runs in lockstep simulation, as in the
+paper's 12 placements x 5 pegs. The cell's errors follow
 ``sim.preset`` (``realistic`` unless ``--preset`` or the configuration says otherwise; see
 :mod:`bt_insert.sim.errors`): every placement draws its own calibration and robot accuracy
 field, shared by its pegs (unless ``sim.errors.session_seed`` pins one session for the
@@ -11,15 +12,18 @@ whole run), and every episode its own grasp.
 Every attempt is judged against the simulator's truth, not the executive's belief: the
 hole an attempt went to is the scene hole nearest its target, and its yaw is right when
 the peg's footprint matches the hole's outline modulo the hole's rotational symmetry. An
-episode succeeds when the executive reports an insertion into the mating hole and the
-simulator agrees that the peg is in it. Failed
-attempts are attributed to one cause:
+episode succeeds when the executive reports an insertion into a mating hole and the
+simulator agrees that the peg is seated in one. Failed attempts are attributed to one
+cause:
 
-* ``identification``: the attempt went to another hole (or to no hole at all);
-* ``yaw``: the right hole at a wrong yaw;
-* ``spiral``: the right hole and yaw, but approach, contact or the spiral search failed;
-* ``false_success``: the executive reported the peg inserted in the mating hole, but the
-  simulator's truth says it is not (not in the hole, or in another one);
+* ``identification``: the attempt went to a hole that does not mate the peg (or to none);
+* ``yaw``: a mating hole at a wrong yaw;
+* ``spiral``: a mating hole and the right yaw, but approach, contact or the spiral search
+  failed;
+* ``seat``: the peg entered its mating hole at the right yaw, but the force-limited push
+  did not seat it or the verification found it not seated;
+* ``false_success``: the executive reported the peg inserted in a mating hole, but the
+  simulator's truth says it is not seated in one;
 * ``safety``: a safety rule halted motion;
 * ``detection``: no attempt was made at all (no candidate hole survived perception);
 * ``error``: the episode stopped on an error (a device or input fault, or an exception);
@@ -77,12 +81,15 @@ CAUSES = (
     "identification",
     "yaw",
     "spiral",
+    "seat",
     "false_success",
     "safety",
     "detection",
     "error",
     "infrastructure",
 )
+SEATING_STEPS = ("seat", "verify")
+"""Attempt outcomes of the steps after the peg entered its hole."""
 YAW_TOLERANCE_DEG = 20.0
 """A yaw this close to a mating yaw counts as right: rotation hypotheses are 90 degrees apart."""
 HOLE_REACH_MARGIN_MM = 5.0
@@ -189,15 +196,19 @@ def nearest_hole(scene: Scene, xy: Sequence[float]) -> str | None:
     return None if hole is None else hole.name
 
 
+def _names(mates: str | Sequence[str]) -> frozenset[str]:
+    return frozenset((mates,) if isinstance(mates, str) else mates)
+
+
 def judge_attempt(
-    attempt: AttemptRecord, scene: Scene, peg: str, grasp_yaw: float = 0.0
+    attempt: AttemptRecord, scene: Scene, mates: str | Sequence[str], grasp_yaw: float = 0.0
 ) -> AttemptVerdict:
     """Judges one attempt against the scene's truth.
 
     Args:
         attempt: The executive's record.
         scene: The true scene of the episode.
-        peg: Name of the mating hole of the peg held.
+        mates: Name (or names) of the holes the peg held mates.
         grasp_yaw: Yaw of the peg in the gripper, radians.
 
     Returns:
@@ -209,12 +220,14 @@ def judge_attempt(
         error = scene.hole(hole_name).yaw_error_deg(attempt.world_yaw + grasp_yaw)
     if attempt.outcome == "safety":
         cause: str | None = "safety"
-    elif hole_name != peg:
+    elif hole_name not in _names(mates):
         cause = "identification"
     elif attempt.outcome == "inserted":
         cause = None
     elif error is not None and error > YAW_TOLERANCE_DEG:
         cause = "yaw"
+    elif attempt.outcome in SEATING_STEPS:
+        cause = "seat"
     else:
         cause = "spiral"
     return AttemptVerdict(
@@ -227,22 +240,26 @@ def judge_attempt(
 
 
 def confirm_insertion(
-    verdicts: Sequence[AttemptVerdict], outcome: str, inserted_hole: str | None, peg: str
+    verdicts: Sequence[AttemptVerdict],
+    outcome: str,
+    inserted_hole: str | None,
+    mates: str | Sequence[str],
 ) -> tuple[list[AttemptVerdict], bool]:
     """Checks the executive's claim of an insertion against the simulator's truth.
 
     Args:
         verdicts: Judged attempts in order.
         outcome: Executive's episode outcome.
-        inserted_hole: The hole the simulator sees the peg in at the end, or None.
-        peg: Mating hole of the peg.
+        inserted_hole: The mating hole the simulator sees the peg seated in at the end, or
+            None.
+        mates: Name (or names) of the holes the peg mates.
 
     Returns:
         The verdicts, the inserting one's cause set to ``false_success`` when the truth
         disagrees, and whether the episode succeeded (claimed and confirmed).
     """
     claimed = outcome == "inserted" and any(v.cause is None for v in verdicts)
-    if not claimed or inserted_hole == peg:
+    if not claimed or inserted_hole in _names(mates):
         return list(verdicts), claimed
     return [
         replace(v, cause="false_success") if v.outcome == "inserted" and v.cause is None else v
@@ -250,19 +267,22 @@ def confirm_insertion(
     ], False
 
 
-def final_cause(verdicts: Sequence[AttemptVerdict], outcome: str, peg: str) -> str:
+def final_cause(
+    verdicts: Sequence[AttemptVerdict], outcome: str, mates: str | Sequence[str]
+) -> str:
     """Why an episode that did not succeed failed, after all its retries.
 
     Args:
         verdicts: Judged attempts in order.
         outcome: Executive's episode outcome.
-        peg: Mating hole of the peg.
+        mates: Name (or names) of the holes the peg mates.
 
     Returns:
         One of :data:`CAUSES`: safety when any safety rule fired, false_success when the
         executive claimed an insertion the truth does not confirm, detection without
-        attempts, identification when no attempt reached the mating hole, yaw when every
-        attempt there had a wrong yaw, else spiral.
+        attempts, identification when no attempt reached a mating hole, yaw when every
+        attempt there had a wrong yaw, seat when every other one there failed to seat,
+        else spiral.
     """
     if outcome in ("error", "bad_input", "interrupted"):
         return "error"
@@ -272,11 +292,13 @@ def final_cause(verdicts: Sequence[AttemptVerdict], outcome: str, peg: str) -> s
         return "false_success"
     if not verdicts:
         return "detection"
-    on_mate = [v for v in verdicts if v.hole == peg]
+    on_mate = [v for v in verdicts if v.hole in _names(mates)]
     if not on_mate:
         return "identification"
     if all(v.cause == "yaw" for v in on_mate):
         return "yaw"
+    if all(v.cause in ("yaw", "seat") for v in on_mate):
+        return "seat"
     return "spiral"
 
 
@@ -289,7 +311,8 @@ def episode_specs(
         scene_name: Built-in scene or YAML file.
         placements: Number of placements (>= 1).
         seed: Run seed.
-        pegs: Pegs to hold (hole names); every hole of the scene when None.
+        pegs: Pegs to hold (a decoy among them too); every peg of the scene that mates a
+            hole when None.
 
     Returns:
         The episode specs.
@@ -300,12 +323,12 @@ def episode_specs(
     if placements < 1:
         raise InputError(f"--placements must be >= 1, got {placements}")
     scene = load_scene(scene_name, seed=seed, randomize=False)
-    names = [h.name for h in scene.holes]
-    chosen = list(pegs) if pegs else names
+    names = [p.name for p in scene.pegs]
+    chosen = list(pegs) if pegs else [p.name for p in scene.pegs if not p.is_decoy]
     unknown = [p for p in chosen if p not in names]
     if unknown:
         raise InputError(
-            f"--peg: scene {scene.name!r} has no holes {unknown} (holes: {', '.join(names)})"
+            f"--peg: scene {scene.name!r} has no pegs {unknown} (pegs: {', '.join(names)})"
         )
     specs: list[EpisodeSpec] = []
     for placement in range(placements):
@@ -398,13 +421,14 @@ def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
             wall_s=time.perf_counter() - wall0,
         )
     scene = load_scene(config.sim.scene, seed=config.sim.seed)
+    mates = scene.peg(spec.peg).mates
     verdicts = [
-        judge_attempt(a, scene, spec.peg, true_grasp_yaw(result.ground_truth, config))
+        judge_attempt(a, scene, mates, true_grasp_yaw(result.ground_truth, config))
         for a in result.attempts
     ]
     outcome = result.outcome.label
-    truth = (result.ground_truth or {}).get("inserted_hole", spec.peg)
-    verdicts, success = confirm_insertion(verdicts, outcome, truth, spec.peg)
+    truth = (result.ground_truth or {}).get("inserted_hole", mates[0] if mates else None)
+    verdicts, success = confirm_insertion(verdicts, outcome, truth, mates)
     first = success and verdicts[0].cause is None
     stopped = outcome in ("error", "bad_input", "interrupted")
     if first:
@@ -422,7 +446,7 @@ def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
         first_attempt=first,
         attempts=verdicts,
         first_cause=first_cause,
-        final_cause=None if success else final_cause(verdicts, outcome, spec.peg),
+        final_cause=None if success else final_cause(verdicts, outcome, mates),
         clock_s=round(result.clock_s, 4),
         reason=result.reason,
         exit_code=int(result.outcome),

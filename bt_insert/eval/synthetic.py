@@ -5,7 +5,9 @@ The paper's three categories come from the built-in scenes: ``printed`` (8 pairs
 ``puzzle`` (14 pairs) and ``connectors`` (20 types). Every hole is rendered alone on a
 plate (one hole per image, as in the paper's matching benchmark) through the executive's
 own view pipeline: the top-down and angled camera poses and the hole crop of
-:mod:`bt_insert.perception.view_capture`. Every peg is seen by the simulated peg camera.
+:mod:`bt_insert.perception.view_capture`. Every hole's peg is seen by the simulated peg
+camera: the plug the scene file defines for it (shell, tongue slot, latch, housing), else
+the hole's negative.
 
 Per item the generator draws, from a seed derived from ``(seed, category, item)``:
 
@@ -36,6 +38,7 @@ from bt_insert.errors import InputError
 from bt_insert.eval.dataset import DATASET_FILE, MatchingDataset, load_dataset, write_category
 from bt_insert.output_dir import prepare_dir
 from bt_insert.sim.noise import NoiseProfile
+from bt_insert.sim.peg import PegSpec
 from bt_insert.sim.renderer import render
 from bt_insert.sim.scene import HoleSpec, PlacedHole, Plate, Scene
 from bt_insert.sim.scene_file import load_scene
@@ -157,11 +160,24 @@ def hole_views(
     )
 
 
-def peg_views(spec: HoleSpec, config: Config, seed: int, noise_name: str) -> ViewPair:
-    """The peg camera's two views of the hole's mating peg.
+def mating_peg(scene: Scene, hole: PlacedHole) -> PegSpec:
+    """The peg a hole is shown with: the first of the scene's pegs that mates it.
 
     Args:
-        spec: The hole whose peg is shown.
+        scene: The scene.
+        hole: One of its holes.
+
+    Returns:
+        The scene file's plug for the hole, else the hole's negative.
+    """
+    return next(p for p in scene.pegs if hole.name in p.mates)
+
+
+def peg_views(peg: PegSpec, config: Config, seed: int, noise_name: str) -> ViewPair:
+    """The peg camera's two views of a peg.
+
+    Args:
+        peg: The peg shown.
         config: Configuration (``views`` section).
         seed: Seed of the peg camera's noise and lighting.
         noise_name: Noise profile name.
@@ -172,12 +188,10 @@ def peg_views(spec: HoleSpec, config: Config, seed: int, noise_name: str) -> Vie
     from bt_insert.cell import VirtualClock
     from bt_insert.perception.view_capture import peg_views_from_camera
     from bt_insert.sim.camera import PEG_VIEW_DISTANCE_MM, PegCamera, peg_view_intrinsics
-    from bt_insert.sim.peg import peg_for
 
-    peg = peg_for(spec)
     intrinsics = peg_view_intrinsics()
     span_px = (
-        (2.0 * peg.radius + 2.0 * config.views.crop_margin_mm)
+        (2.0 * peg.mating_radius + 2.0 * config.views.crop_margin_mm)
         * intrinsics.fx
         / PEG_VIEW_DISTANCE_MM
     )
@@ -231,10 +245,8 @@ def generate_dataset(
         if crop_px is None
         else with_overrides(Config(), {"views.crop_size_px": crop_px}, "--size")
     )
-    specs = {
-        name: [h.spec for h in load_scene(name, randomize=False).holes][:limit]
-        for name in categories
-    }
+    scenes = {name: load_scene(name, randomize=False) for name in categories}
+    specs = {name: list(scene.holes)[:limit] for name, scene in scenes.items()}
     root = prepare_dir(Path(out), role="--out")
     total = sum(len(s) for s in specs.values())
     with tqdm(
@@ -244,14 +256,18 @@ def generate_dataset(
             bar.set_postfix_str(name)
             peg_items: dict[str, ViewPair] = {}
             hole_items: dict[str, ViewPair] = {}
-            for i, spec in enumerate(holes):
-                hole_items[spec.name] = hole_views(
-                    spec, config, _item_rng(seed, c, i, 0), profile, view_noise
+            for i, hole in enumerate(holes):
+                hole_items[hole.name] = hole_views(
+                    hole.spec, config, _item_rng(seed, c, i, 0), profile, view_noise
                 )
                 peg_seed = int(_item_rng(seed, c, i, 1).integers(2**31))
-                peg_items[spec.name] = peg_views(spec, config, peg_seed, noise)
+                peg = mating_peg(scenes[name], hole)
+                peg_items[hole.name] = peg_views(peg, config, peg_seed, noise)
                 bar.update(1)
-            description = f"simulated scene {name!r}, one peg-hole pair per hole"
+            description = (
+                f"simulated scene {name!r}, one peg-hole pair per hole: the scene's plug "
+                "for the hole, else its negative"
+            )
             write_category(
                 root,
                 name,

@@ -20,8 +20,10 @@ from bt_insert.motion.primitives import (
     Primitive,
     PrimitiveStatus,
     Retract,
+    SeatPush,
     SpiralSearch,
     Stop,
+    Wiggle,
 )
 from bt_insert.motion.spiral import ArchimedeanSpiral
 from bt_insert.motion.trajectory import CartesianGenerator, MotionState, TrajectoryError
@@ -41,8 +43,10 @@ __all__ = [
     "PrimitiveStatus",
     "Retract",
     "SafetyEvent",
+    "SeatPush",
     "SpiralSearch",
     "Stop",
     "TrajectoryError",
+    "Wiggle",
     "admittance_speed",
 ]

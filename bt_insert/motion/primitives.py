@@ -25,7 +25,8 @@ from bt_insert.cell import Wrench
 from bt_insert.config import Config
 from bt_insert.errors import InputError
 from bt_insert.geometry import FloatArray, check_transform, rotation_vector
-from bt_insert.motion.admittance import AdmittanceLaw
+from bt_insert.motion.admittance import AdmittanceLaw, admittance_speed
+from bt_insert.motion.depth import drop_below_contact, has_entered, is_seated
 from bt_insert.motion.spiral import ArchimedeanSpiral
 from bt_insert.motion.trajectory import CartesianGenerator, MotionState, direction_scales
 
@@ -64,6 +65,13 @@ class MotionMetrics:
         elapsed_s: Time since the primitive began, s.
         peak_force_n: Largest force magnitude read while it ran, N.
         cycles: Control cycles it ran.
+        depth_mm: Drop below the contact height where it ended (SeatPush), mm.
+        seating_force_n: Largest pressing force before the peg reached its insertion
+            depth (SeatPush): what it took to seat it, N.
+        wiggle_play_mm: Distance between the walls met along the tool's x and y axes
+            (Wiggle); None for an axis not probed to its end.
+        wiggle_free: The first direction that met no wall within the travel (Wiggle), or
+            None when every leg met one.
     """
 
     contact_height_mm: float | None = None
@@ -72,6 +80,16 @@ class MotionMetrics:
     elapsed_s: float = 0.0
     peak_force_n: float = 0.0
     cycles: int = 0
+    depth_mm: float | None = None
+    seating_force_n: float | None = None
+    wiggle_play_mm: tuple[float | None, float | None] = (None, None)
+    wiggle_free: str | None = None
+
+
+def _square_corners(centre: FloatArray, half_side: float) -> FloatArray:
+    """The four corners of a horizontal square around a position, (4, 3)."""
+    signs = np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [-1.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
+    return np.asarray(centre, dtype=float).reshape(1, 3) + half_side * signs
 
 
 def pose_error(T_a: ArrayLike, T_b: ArrayLike) -> tuple[float, float]:
@@ -378,9 +396,11 @@ class GuardedDescend(Primitive):
     contact, or when contact does not settle within ``contact_settle_timeout_s``.
 
     A peg aimed well enough falls into the hole without touching the plate. Given the
-    expected surface height, the descent then succeeds as soon as the tool is
-    ``insertion.insertion_depth_mm`` below it with no contact, recording the expected
-    surface as the contact height (a following :class:`SpiralSearch` ends at once).
+    expected surface height, the descent then succeeds as soon as the peg has entered
+    (:func:`~bt_insert.motion.depth.has_entered`) with no contact, recording the expected
+    surface as the contact height (a following :class:`SpiralSearch` ends at once). A peg
+    that touched a lead-in and then dropped in succeeds the same way, from the height where
+    it first touched.
 
     Args:
         config: Full configuration.
@@ -416,6 +436,7 @@ class GuardedDescend(Primitive):
         self._z_start = 0.0
         self._hold = np.zeros(6)
         self._contact_time: float | None = None
+        self._contact_z = math.nan
         self._settled_since: float | None = None
 
     def workspace_points(self, start: MotionState) -> FloatArray:
@@ -443,23 +464,31 @@ class GuardedDescend(Primitive):
         z = float(measured_pose[2, 3])
         if self._contact_time is None and force >= insertion.contact_force_n:
             self._contact_time = now
-        # The expected surface is a depth-camera estimate, not an observation: only a
-        # descent past it by more than its error (surface_margin_mm) is in the hole.
-        entered_z = (
-            None
-            if self._expected_surface is None
-            else self._expected_surface - insertion.insertion_depth_mm - insertion.surface_margin_mm
-        )
-        if self._contact_time is None and entered_z is not None and z < entered_z:
-            assert self._expected_surface is not None
-            self.metrics.contact_height_mm = self._expected_surface
+            self._contact_z = z
+        # The expected surface is an estimate, not an observation: a descent without contact
+        # is in the hole only past it by more than its error (surface_margin_mm).
+        if self._contact_time is None:
+            reference, margin = self._expected_surface, insertion.surface_margin_mm
+        else:
+            reference, margin = self._contact_z, 0.0
+        drop = math.nan if reference is None else drop_below_contact(reference, z)
+        if reference is not None and has_entered(drop - margin, insertion):
+            self.metrics.contact_height_mm = reference
+            where = (
+                "without contact below the expected surface"
+                if self._contact_time is None
+                else "below where it touched"
+            )
             self._succeed(
                 f"peg entered the hole during the descent: z {z:.2f} mm is "
-                f"{self._expected_surface - z:.2f} mm below the expected surface without contact"
+                f"{reference - z:.2f} mm {where}"
             )
             return
         deepest = self._z_start - insertion.contact_search_depth_mm
-        if entered_z is not None:
+        if self._expected_surface is not None:
+            entered_z = (
+                self._expected_surface - insertion.insertion_depth_mm - insertion.surface_margin_mm
+            )
             deepest = min(deepest, entered_z - 1e-6)
         if self._contact_time is None and z < deepest:
             self._fail(
@@ -506,9 +535,13 @@ class SpiralSearch(Primitive):
     or the tool is more than ``spiral.pause_drop_mm`` below the contact height, the spiral
     pauses so the peg can fall in.
 
-    Succeeds when the measured tool z is ``insertion.insertion_depth_mm`` below
-    ``contact_height_mm``. Fails when the spiral's radius and turns run out, or when the
-    spiral stays paused without the tool getting lower for ``spiral.stuck_timeout_s``.
+    Succeeds when the peg has entered (:func:`~bt_insert.motion.depth.has_entered`: the
+    tool ``insertion.insertion_depth_mm`` below ``contact_height_mm``). A pause that does
+    not sink further for ``spiral.stuck_timeout_s`` (the peg rests on a lead-in it cannot
+    pass) moves on along the spiral while the lateral force stays below
+    ``spiral.jam_force_n``, and fails when it does not (the peg is caught in an opening).
+    The spiral also fails when the lateral force passes that bound while it moves (it would
+    drag a caught peg), and when its radius and turns run out.
 
     Args:
         contact_height_mm: World z of the tool at contact (from :class:`GuardedDescend`).
@@ -536,6 +569,8 @@ class SpiralSearch(Primitive):
         self._theta = 0.0
         self._paused_since: float | None = None
         self._lowest_paused_z = math.inf
+        # The least drop since the spiral last moved on: sinking is measured from it.
+        self._baseline_drop = 0.0
 
     @property
     def spiral(self) -> ArchimedeanSpiral:
@@ -551,18 +586,10 @@ class SpiralSearch(Primitive):
         Returns:
             (5, 3) positions.
         """
-        x, y, z = (float(v) for v in start.position)
-        r = self._spiral.max_radius_mm
+        x, y, _ = (float(v) for v in start.position)
         bottom = self._contact_height - self.config.insertion.insertion_depth_mm
-        return np.array(
-            [
-                [x - r, y - r, z],
-                [x + r, y - r, z],
-                [x - r, y + r, z],
-                [x + r, y + r, z],
-                [x, y, bottom],
-            ]
-        )
+        corners = _square_corners(start.position, self._spiral.max_radius_mm)
+        return np.vstack([corners, [[x, y, bottom]]])
 
     def _on_begin(self, start: MotionState, now: float) -> None:
         self._centre = self.generator.position
@@ -573,11 +600,12 @@ class SpiralSearch(Primitive):
         insertion = self.config.insertion
         spiral_config = insertion.spiral
         force = self._pressing_force(wrench)
-        drop = self._contact_height - float(measured_pose[2, 3])
+        lateral = float(np.hypot(*wrench.force[:2])) if wrench is not None else 0.0
+        drop = drop_below_contact(self._contact_height, float(measured_pose[2, 3]))
         self._report()
-        if drop >= insertion.insertion_depth_mm:
+        if has_entered(drop, insertion):
             self._succeed(
-                f"inserted: {drop:.2f} mm below the contact height at spiral radius "
+                f"entered: {drop:.2f} mm below the contact height at spiral radius "
                 f"{self.metrics.spiral_radius_mm:.2f} mm after "
                 f"{self.metrics.spiral_turns:.2f} turns"
             )
@@ -591,26 +619,37 @@ class SpiralSearch(Primitive):
             return
         velocity = np.zeros(6)
         velocity[_Z] = -self._law.speed(force)
+        self._baseline_drop = min(self._baseline_drop, drop)
         falling = force < _PAUSE_FORCE_FRACTION * insertion.contact_force_n
-        if falling or drop >= spiral_config.pause_drop_mm:
+        if falling or drop - self._baseline_drop >= spiral_config.pause_drop_mm:
             z = float(measured_pose[2, 3])
             if self._paused_since is None or z < self._lowest_paused_z - _PROGRESS_MM:
                 # Still sinking: the peg is falling in, not stuck.
                 self._paused_since = now
                 self._lowest_paused_z = z
-            if now - self._paused_since > spiral_config.stuck_timeout_s:
-                self._fail(
-                    f"peg stuck {drop:.2f} mm below the contact height for "
-                    f"{spiral_config.stuck_timeout_s:.1f} s at spiral radius "
-                    f"{self.metrics.spiral_radius_mm:.2f} mm"
+            if now - self._paused_since <= spiral_config.stuck_timeout_s:
+                # Brake x and y where they are; z keeps following the force.
+                self.generator.update(
+                    self._centre,
+                    velocity,
+                    velocity_axes=_ALL_AXES[:3],
+                    synchronization=ruckig.Synchronization.No,
                 )
                 return
-            # Brake x and y where they are; z keeps following the force.
-            self.generator.update(
-                self._centre,
-                velocity,
-                velocity_axes=_ALL_AXES[:3],
-                synchronization=ruckig.Synchronization.No,
+            if lateral >= spiral_config.jam_force_n:
+                self._fail(
+                    f"peg caught {drop:.2f} mm below the contact height at spiral radius "
+                    f"{self.metrics.spiral_radius_mm:.2f} mm: lateral force {lateral:.2f} N "
+                    f">= insertion.spiral.jam_force_n {spiral_config.jam_force_n:.2f} N"
+                )
+                return
+            # Resting on a lead-in it cannot pass: move on along the spiral.
+            self._baseline_drop = drop
+        elif lateral >= spiral_config.jam_force_n:
+            self._fail(
+                f"lateral force {lateral:.2f} N >= insertion.spiral.jam_force_n "
+                f"{spiral_config.jam_force_n:.2f} N at spiral radius "
+                f"{self.metrics.spiral_radius_mm:.2f} mm: the peg is caught"
             )
             return
         self._paused_since = None
@@ -637,3 +676,253 @@ class SpiralSearch(Primitive):
     def _report(self) -> None:
         self.metrics.spiral_radius_mm = self._spiral.radius(self._theta)
         self.metrics.spiral_turns = self._spiral.turns_at(self._theta)
+
+
+class SeatPush(Primitive):
+    """Presses an entered peg home under force control, up to a bounded force.
+
+    x, y and the orientation are held (the wrist's compliance lets the peg centre itself);
+    along z the tool follows a falling peg at ``seat.max_speed_mm_s`` until it presses
+    ``insertion.contact_force_n``; from then on an admittance law
+    (``seat.damping_n_s_per_mm``) tracks a pressing force that ramps up to
+    ``insertion.seat.force_n`` at ``seat.force_rate_n_s``. Every peg gets the full push:
+    one stuck at a detent passes it only there. Once the tool has stopped sinking under
+    the full force for ``seat.settle_s``, the push succeeds if the peg is seated
+    (:func:`~bt_insert.motion.depth.is_seated`) and fails if it is short of its insertion
+    depth (a detent the allowed force cannot pass, a jam, an opening that is not its
+    mate). It also fails after ``seat.timeout_s``.
+
+    Args:
+        contact_height_mm: World z of the tool at contact.
+        expected_depth_mm: The plug's insertion depth below the contact height.
+        config: Full configuration.
+        name: Name shown in handles.
+
+    Raises:
+        InputError: If a height or depth is not finite or the depth is not positive.
+    """
+
+    def __init__(
+        self,
+        contact_height_mm: float,
+        expected_depth_mm: float,
+        config: Config,
+        name: str = "SeatPush",
+    ) -> None:
+        super().__init__(config, name)
+        if not (math.isfinite(contact_height_mm) and math.isfinite(expected_depth_mm)):
+            raise InputError(f"{name}: contact height and insertion depth must be finite")
+        if expected_depth_mm <= 0.0:
+            raise InputError(f"{name}: insertion depth must be positive, got {expected_depth_mm}")
+        self._contact_height = float(contact_height_mm)
+        self._expected = float(expected_depth_mm)
+        self._hold = np.zeros(6)
+        self._lowest_z = math.inf
+        self._still_since = 0.0
+        self._pressed_since: float | None = None
+        self._reached = False
+        self.metrics.contact_height_mm = self._contact_height
+
+    def workspace_points(self, start: MotionState) -> FloatArray:
+        """The insertion depth below the contact height, under the start.
+
+        Args:
+            start: Commanded state at the start.
+
+        Returns:
+            (1, 3) position.
+        """
+        bottom = start.position.copy()
+        bottom[_Z] = min(bottom[_Z], self._contact_height - self._expected)
+        return bottom.reshape(1, 3)
+
+    def _on_begin(self, start: MotionState, now: float) -> None:
+        self._hold = self.generator.position
+        self._still_since = now
+        self.generator.set_scales(direction_scales([0.0, 0.0, 1.0]), _EQUAL_SHARES)
+
+    def _desired_force(self, force: float, now: float) -> float:
+        insertion = self.config.insertion
+        if self._pressed_since is None:
+            if force < insertion.contact_force_n:
+                return insertion.contact_force_n
+            self._pressed_since = now
+        ramped = insertion.contact_force_n + insertion.seat.force_rate_n_s * (
+            now - self._pressed_since
+        )
+        return min(insertion.seat.force_n, ramped)
+
+    def _on_update(self, measured_pose: FloatArray, wrench: Wrench | None, now: float) -> None:
+        seat = self.config.insertion.seat
+        force = self._pressing_force(wrench)
+        z = float(measured_pose[2, 3])
+        drop = drop_below_contact(self._contact_height, z)
+        self.metrics.depth_mm = drop
+        desired = self._desired_force(force, now)
+        if not self._reached:
+            # What it took: the largest force before the peg first reached its depth.
+            self.metrics.seating_force_n = max(self.metrics.seating_force_n or 0.0, force)
+            self._reached = is_seated(drop, self._expected, seat)
+        if z < self._lowest_z - _PROGRESS_MM:
+            self._lowest_z = z
+            self._still_since = now
+        full = desired >= seat.force_n and force >= seat.force_n - seat.force_tolerance_n
+        if full and now - self._still_since >= seat.settle_s:
+            if is_seated(drop, self._expected, seat):
+                self._succeed(
+                    f"seated {drop:.2f} mm below the contact height (insertion depth "
+                    f"{self._expected:.2f} mm); it took {self.metrics.seating_force_n:.1f} N"
+                )
+            else:
+                self._fail(
+                    f"blocked {drop:.2f} mm below the contact height, short of the insertion "
+                    f"depth {self._expected:.2f} mm, under {force:.1f} N "
+                    f"(insertion.seat.force_n {seat.force_n:.1f} N)"
+                )
+            return
+        if now - self._start_time > seat.timeout_s:
+            self._fail(
+                f"not seated after {seat.timeout_s:.1f} s: {drop:.2f} mm below the contact "
+                f"height of {self._expected:.2f} mm, pressing {force:.1f} N"
+            )
+            return
+        velocity = np.zeros(6)
+        if self._pressed_since is None:
+            # Still falling freely behind the peg: follow it at full speed.
+            velocity[_Z] = -seat.max_speed_mm_s
+        else:
+            velocity[_Z] = -admittance_speed(
+                force, desired, seat.damping_n_s_per_mm, seat.max_speed_mm_s
+            )
+        self.generator.update(
+            self._hold, velocity, velocity_axes=(_Z,), synchronization=ruckig.Synchronization.No
+        )
+
+
+_WIGGLE_AXES = ("x", "y")
+
+
+class Wiggle(Primitive):
+    """A small, force-guarded lateral probe of a peg in a hole.
+
+    First the axial press relaxes to ``wiggle.press_force_n`` (at most ``wiggle.settle_s``).
+    Then along the tool's x axis, then its y axis, the tool moves one way at
+    ``insertion.wiggle.speed_mm_s`` until the lateral force against the motion reaches
+    ``wiggle.force_n`` (a wall) and then the other way until it meets the opposite wall,
+    then returns to the middle; along z it keeps holding the press
+    (``wiggle.damping_n_s_per_mm``, ``wiggle.max_speed_mm_s``). A peg in its
+    hole meets the walls within the clearance; a peg resting on the plate, or partly in a
+    larger opening, slides on. Succeeds once the probe is done: every leg met a wall
+    (``metrics.wiggle_play_mm`` holds the distance between the walls along each axis), or
+    a leg went ``wiggle.travel_mm`` without meeting one (``metrics.wiggle_free`` names it,
+    and the probe stops there). Only the measured pose and force are used.
+
+    Args:
+        config: Full configuration.
+        name: Name shown in handles.
+    """
+
+    def __init__(self, config: Config, name: str = "Wiggle") -> None:
+        super().__init__(config, name)
+        self._hold = np.zeros(6)
+        self._axes: list[FloatArray] = []
+        self._leg = 0
+        self._leg_start = np.zeros(2)
+        self._walls: list[FloatArray] = []
+        wiggle = config.insertion.wiggle
+        self._law = AdmittanceLaw(
+            wiggle.press_force_n, wiggle.damping_n_s_per_mm, wiggle.max_speed_mm_s
+        )
+        self._probing = False
+
+    def workspace_points(self, start: MotionState) -> FloatArray:
+        """The square the probe may reach around the start.
+
+        Args:
+            start: Commanded state at the start.
+
+        Returns:
+            (4, 3) positions.
+        """
+        return _square_corners(start.position, 2.0 * self.config.insertion.wiggle.travel_mm)
+
+    def _on_begin(self, start: MotionState, now: float) -> None:
+        self._hold = self.generator.position
+        R = np.asarray(start.pose, dtype=float)[:3, :3]
+        for column in (0, 1):
+            axis = R[:2, column].copy()
+            norm = float(np.linalg.norm(axis))
+            # A tool that is not pointing down still gets two horizontal directions.
+            self._axes.append(axis / norm if norm > 1e-6 else np.eye(2)[column])
+        self._leg_start = self._hold[:2].copy()
+        self.generator.set_scales(np.array([0.5, 0.5, math.sqrt(0.5)]), _EQUAL_SHARES)
+
+    def _direction(self) -> FloatArray:
+        # Legs per axis: towards +axis, towards -axis, back to the middle.
+        axis = self._axes[self._leg // 3]
+        return axis if self._leg % 3 == 0 else -axis
+
+    def _on_update(self, measured_pose: FloatArray, wrench: Wrench | None, now: float) -> None:
+        wiggle = self.config.insertion.wiggle
+        force = self._pressing_force(wrench)
+        assert wrench is not None
+        velocity = np.zeros(6)
+        velocity[_Z] = -self._law.speed(force)
+        position = self.generator.position
+        if not self._probing:
+            relaxed = abs(force - wiggle.press_force_n) <= 0.25 * wiggle.press_force_n
+            if relaxed or now - self._start_time >= wiggle.settle_s:
+                self._probing = True
+                self._leg_start = position[:2].copy()
+            else:
+                target = self._hold.copy()
+                self.generator.update(
+                    target, velocity, velocity_axes=(_Z,), synchronization=ruckig.Synchronization.No
+                )
+                return
+        if self._leg % 3 == 2:
+            # Back to the middle between the two walls, position-controlled in x and y.
+            a, b = self._walls[-2], self._walls[-1]
+            target = position.copy()
+            target[:2] = (a + b) / 2.0
+            target[3:] = self._hold[3:]
+            if (
+                self.generator.update(
+                    target, velocity, velocity_axes=(_Z,), synchronization=ruckig.Synchronization.No
+                )
+                or np.linalg.norm(position[:2] - target[:2]) < 1e-3
+            ):
+                self._next_leg(position)
+            return
+        direction = self._direction()
+        world_force = np.asarray(measured_pose, dtype=float)[:3, :3] @ wrench.force
+        against = -float(world_force[:2] @ direction)
+        travelled = float(np.linalg.norm(position[:2] - self._leg_start))
+        if against >= wiggle.force_n:
+            self._walls.append(np.asarray(measured_pose, dtype=float)[:2, 3].copy())
+            if self._leg % 3 == 1:
+                play = list(self.metrics.wiggle_play_mm)
+                play[self._leg // 3] = float(np.linalg.norm(self._walls[-1] - self._walls[-2]))
+                self.metrics.wiggle_play_mm = (play[0], play[1])
+            self._next_leg(position)
+            return
+        if travelled >= wiggle.travel_mm:
+            sign = "+" if self._leg % 3 == 0 else "-"
+            self.metrics.wiggle_free = f"{sign}{_WIGGLE_AXES[self._leg // 3]}"
+            self._succeed(
+                f"no wall within {wiggle.travel_mm:.2f} mm along tool {self.metrics.wiggle_free}"
+            )
+            return
+        velocity[:2] = wiggle.speed_mm_s * direction
+        target = position.copy()
+        target[3:] = self._hold[3:]
+        self.generator.update(
+            target, velocity, velocity_axes=(0, 1, _Z), synchronization=ruckig.Synchronization.No
+        )
+
+    def _next_leg(self, position: FloatArray) -> None:
+        self._leg += 1
+        self._leg_start = position[:2].copy()
+        if self._leg == 3 * len(_WIGGLE_AXES):
+            px, py = self.metrics.wiggle_play_mm
+            self._succeed(f"walls met: play {px:.2f} mm along tool x, {py:.2f} mm along y")

@@ -36,6 +36,8 @@ from numpy.typing import NDArray
 from bt_insert.errors import InputError
 from bt_insert.perception.masks import (
     close_mask,
+    convex_hull_mask,
+    dilate_mask,
     disc,
     fill_holes,
     open_mask,
@@ -212,7 +214,10 @@ class SilhouetteParams:
     Attributes:
         below_plate_mm: Depth below the plate plane that makes a pixel part of an opening.
         solid_depth_mm: Hole material within this depth below the plate blocks a peg.
-        tip_span_mm: Peg material within this distance of the tip is its cross-section.
+        tip_span_mm: Peg material within this distance of the tip is solid; deeper inside
+            the outline is a recess (the cavity a receptacle's tongue goes into). The same
+            depth as ``solid_depth_mm``: a latch set back 2 mm is material, a tongue's
+            cavity is not.
         close_mm: Gaps narrower than about twice this are bridged in outlines.
         min_feature_mm2: Internal features smaller than this are noise.
         dropout_band_mm: Missing depth this close to valid depth is an edge dropout.
@@ -220,7 +225,7 @@ class SilhouetteParams:
 
     below_plate_mm: float = 1.0
     solid_depth_mm: float = 3.0
-    tip_span_mm: float = 1.5
+    tip_span_mm: float = 3.0
     close_mm: float = 0.6
     min_feature_mm2: float = 1.0
     dropout_band_mm: float = 0.4
@@ -264,6 +269,12 @@ def peg_maps(
 ) -> tuple[BoolMap, BoolMap, bool]:
     """Outline and solid material of a peg's cross view (seen from below), in pixels.
 
+    With depth, the cross-section is the plug's mating front: the material within
+    ``tip_span_mm`` of the tip (shell, insert, a set-back latch), with the recesses it
+    frames, also those open to its edge. The housing behind the front, which no opening
+    takes, is left out. Without depth the view's mask or its colour image gives the
+    outline.
+
     Args:
         view: View of the peg tip from below.
         params: Extraction thresholds.
@@ -276,22 +287,60 @@ def peg_maps(
     tip = None
     if depth is not None and np.any(depth > 0):
         tip = float(np.percentile(depth[depth > 0], 1.0))
-    near = None
-    if depth is not None and tip is not None:
-        valid = depth > 0
-        near = classify_missing(
-            valid & (depth <= tip + params.tip_span_mm), valid, _band_px(params, mm_per_px)
-        )
-    if view.mask is not None:
-        face = view.mask.astype(bool)
-    elif near is not None:
-        face = near
-    else:
-        face = _image_foreground(view.image)
-    face = _refine_with_image(face, view.image)
+    if depth is None or tip is None:
+        face = view.mask.astype(bool) if view.mask is not None else _image_foreground(view.image)
+        face = _refine_with_image(face, view.image)
+        return _outline_and_fill(face, blocked=None, params=params, mm_per_px=mm_per_px)
+    valid = depth > 0
+    near = classify_missing(
+        valid & (depth <= tip + params.tip_span_mm), valid, _band_px(params, mm_per_px)
+    )
+    near = _refine_with_image(near, view.image)
+    recesses = _framed_recesses(depth, tip, near, params, mm_per_px)
     # A recess is the opposite of a tongue: not-solid pixels inside the tip outline.
-    recessed = ~near if near is not None else None
-    return _outline_and_fill(face, blocked=recessed, params=params, mm_per_px=mm_per_px)
+    return _outline_and_fill(near | recesses, blocked=~near, params=params, mm_per_px=mm_per_px)
+
+
+def _framed_recesses(
+    depth: NDArray[np.float32],
+    tip: float,
+    front: BoolMap,
+    params: SilhouetteParams,
+    mm_per_px: float,
+) -> BoolMap:
+    """The peg parts behind the front that belong to its cross-section.
+
+    Deeper material (nearer than the background) touching the front counts when it is
+    smaller than half the front and lies within the front's convex hull: a recess open to
+    the edge (the cavity of a key). Outside the hull deeper material is the housing, or a
+    part set back further than the front: neither enters the opening first.
+
+    Returns:
+        The recess pixels.
+    """
+    empty = np.zeros_like(front, dtype=bool)
+    background = _border_median(depth)
+    close_px = max(1, round(params.close_mm / mm_per_px))
+    min_area_px = max(1, round(params.min_feature_mm2 / mm_per_px**2))
+    outline = fill_holes(central_component(close_mask(front, close_px), min_area_px))
+    if background is None or not outline.any():
+        return empty
+    deeper = (depth > tip + params.tip_span_mm) & (depth < background - 1.0) & ~outline
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        deeper.astype(np.uint8), connectivity=8
+    )
+    near_front = dilate_mask(outline, 2)
+    hull = convex_hull_mask(outline)
+    limit = 0.5 * float(outline.sum())
+    recesses = empty.copy()
+    for label in range(1, count):
+        area = float(stats[label, cv2.CC_STAT_AREA])
+        if area < min_area_px or area > limit:
+            continue
+        part = labels == label
+        if (part & near_front).any() and (part & hull).sum() >= 0.9 * area:
+            recesses |= part
+    return recesses
 
 
 def _outline_and_fill(

@@ -32,7 +32,7 @@ from bt_insert.records import AttemptRecord, EpisodeBelief
 from bt_insert.sim.contact import ContactModel, ContactState
 from bt_insert.sim.errors import CellErrors, Grasp, draw_cell_errors
 from bt_insert.sim.faults import FaultInjector, FaultyDeviceBus, SafetyMonitor
-from bt_insert.sim.peg import PegSpec, peg_for
+from bt_insert.sim.peg import PegSpec
 from bt_insert.sim.robot import SimRobot
 from bt_insert.sim.scene import PlacedHole, Scene
 from bt_insert.sim.scene_file import load_scene
@@ -85,7 +85,6 @@ class SimGroundTruth:
     Args:
         scene: The scene.
         peg: The held peg.
-        peg_hole: The hole the peg mates.
         contact: The contact model the cell steps.
         clock: The cell's clock (injected forces expire on it).
         force_noise_n: Standard deviation of the sensor noise on each force axis.
@@ -97,7 +96,6 @@ class SimGroundTruth:
         self,
         scene: Scene,
         peg: PegSpec,
-        peg_hole: PlacedHole,
         contact: ContactModel,
         clock: VirtualClock,
         force_noise_n: float,
@@ -106,7 +104,7 @@ class SimGroundTruth:
     ) -> None:
         self.scene = scene
         self.peg = peg
-        self.peg_hole = peg_hole
+        self.mating_holes = scene.mating_holes(peg)
         self.contact = contact
         self.errors = errors
         self._clock = clock
@@ -122,13 +120,22 @@ class SimGroundTruth:
         """Contact state after the last cycle; None before the first."""
         return self.contact.state
 
+    @property
+    def peg_hole(self) -> PlacedHole | None:
+        """The first hole the peg mates, None for a decoy."""
+        return self.mating_holes[0] if self.mating_holes else None
+
     def summary(self) -> dict[str, object]:
         """JSON-friendly truth for episode summaries.
 
         Returns:
-            Scene name, hole names and world poses, the mating hole and where the peg is.
+            Scene name, hole names and world poses, the peg and its mating holes, the hole
+            it is seated in (``inserted_hole``, None unless seated in a mate), the hole its
+            tip is in at all (``engaged_hole``) and how deep.
         """
         inserted = self.inserted_hole
+        state = self.contact.state
+        engaged = None if state is None or state.hole_index is None else state.hole_index
         return {
             "scene": self.scene.name,
             "hole_names": [hole.name for hole in self.scene.holes],
@@ -140,8 +147,12 @@ class SimGroundTruth:
                 }
                 for hole in self.scene.holes
             ],
-            "peg_hole": self.peg_hole.name,
+            "peg": self.peg.name,
+            "peg_hole": None if self.peg_hole is None else self.peg_hole.name,
+            "mating_holes": [hole.name for hole in self.mating_holes],
+            "seated_depth_mm": self.peg.seated_depth_mm,
             "inserted_hole": None if inserted is None else inserted.name,
+            "engaged_hole": None if engaged is None else self.scene.holes[engaged].name,
             "depth_mm": float(self.depth_mm),
             "errors": None if self.errors is None else self.errors.summary(),
             **self._fault_summary(),
@@ -178,8 +189,9 @@ class SimGroundTruth:
         * ``insertion_offset_mm`` and ``insertion_yaw_error_deg``: where the peg truly was
           at the approach pose, against the hole: what contact and spiral had to absorb;
         * ``spiral_radius_mm``: the radius the spiral search reached;
-        * ``peak_force_n`` and ``seating_force_n``: None, this contact model has no
-          seating force.
+        * ``peak_force_n``: the largest force the executive read in the attempt;
+        * ``seating_force_n``: the largest pressing force before the peg reached its
+          insertion depth, what seating it took (None when it was not pushed).
 
         Args:
             belief: What the executive believed.
@@ -214,6 +226,9 @@ class SimGroundTruth:
         budget.update(self._insertion_errors(attempt, hole))
         if attempt.spiral_radius_mm is not None:
             budget["spiral_radius_mm"] = _rounded(attempt.spiral_radius_mm)
+        budget["peak_force_n"] = _rounded(attempt.peak_force_n)
+        if attempt.seating_force_n is not None:
+            budget["seating_force_n"] = _rounded(attempt.seating_force_n)
         return budget
 
     def _insertion_errors(self, attempt: AttemptRecord, hole: PlacedHole) -> dict[str, float]:
@@ -231,7 +246,7 @@ class SimGroundTruth:
 
     @property
     def inserted_hole(self) -> PlacedHole | None:
-        """The hole the peg is inserted in, or None."""
+        """The mating hole the peg is seated in, or None."""
         state = self.contact.state
         index = None if state is None else state.inserted_hole
         return None if index is None else self.scene.holes[index]
@@ -348,7 +363,7 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
         :class:`SimGroundTruth`. Call :meth:`Cell.close` when done.
 
     Raises:
-        InputError: If the scene cannot be loaded, has no hole named ``config.sim.peg``, or
+        InputError: If the scene cannot be loaded, has no peg named ``config.sim.peg``, or
             lies outside ``motion.workspace``.
         DeviceError: If the virtual CAN bus or the sensor start-up fails.
     """
@@ -359,8 +374,7 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
     if scene is None:
         scene = load_scene(sim.scene, seed=sim.seed)
     check_reachable(scene, config)
-    hole = scene.hole(sim.peg)
-    peg = peg_for(hole.spec)
+    peg = scene.peg(sim.peg)
     clock = VirtualClock()
     cycle = config.cell.cycle_time_s
     errors = draw_cell_errors(sim, cycle)
@@ -378,14 +392,13 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
         stiffness_n_per_mm=sim.contact_stiffness_n_per_mm,
         lateral_stiffness_n_per_mm=sim.lateral_stiffness_n_per_mm,
         yaw_stiffness_nm_per_rad=sim.yaw_stiffness_nm_per_rad,
-        capture_yaw_rad=math.radians(sim.capture_yaw_deg),
+        tilt_stiffness_nm_per_rad=sim.tilt_stiffness_nm_per_rad,
+        friction=sim.friction_coefficient,
         grasp_offset_mm=grasp.offset_mm,
         grasp_yaw_rad=grasp.yaw_rad,
         grasp_tilt_rad=grasp.tilt_rad,
     )
-    truth = SimGroundTruth(
-        scene, peg, hole, contact, clock, sim.force_noise_n, sim.seed, errors=errors
-    )
+    truth = SimGroundTruth(scene, peg, contact, clock, sim.force_noise_n, sim.seed, errors=errors)
     contact.update(robot.true_pose())
     injector: FaultInjector | None = None
     monitor: SafetyMonitor | None = None
@@ -478,6 +491,7 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
         clock=clock,
         T_tool_camera=T_tool_camera,
         peg_camera=peg_camera,
+        peg_seated_depth_mm=peg.seated_depth_mm,
         advance=advance,
         ground_truth=truth,
         closers=closers,

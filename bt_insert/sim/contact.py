@@ -1,19 +1,36 @@
-"""Contact between the held peg and the scene: rest height, capture, seating, wrench.
+"""Contact between the held peg and the scene: quasi-static, force-limited, with friction.
 
-The peg is rigid and the robot is stiff in position: the tool follows its setpoint, and
-where the setpoint is below the surface the peg tip rests on, the contact spring pushes
-back with ``k * penetration``. The peg tip rests at the highest point of
-``surface - profile`` over its footprint, so it enters a hole only when its whole footprint
-lies in the hole's free region (solids avoided by the recesses, slots taken by the tabs).
+The robot is stiff in position and the peg hangs on the wrist's compliance: springs
+between the tool setpoint and the peg, ``k_z`` along the tool axis (robot, sensor and
+gripper in series), ``k_l`` laterally and ``k_yaw`` about the axis (the stiffness
+controller and the wrist), ``k_tilt`` in tilt. The environment is rigid. Every control
+cycle the peg takes the quasi-static pose those springs, the contact forces and Coulomb
+friction (coefficient ``mu``) allow:
 
-Compliance: the wrist gives a little laterally and in yaw, and holes have a lead-in
-chamfer. When the peg touches the rim with every point of its footprint within the
-chamfer band of the free region, it is *captured*: it slides to the nearest pose where it
-fits (a few Gauss-Newton steps on a signed-distance raster) and the wrist deflection shows
-up as a lateral force and a yaw torque. A captured peg stays in the hole, tracking the
-setpoint inside the clearance, until it is lifted above the plate top.
+* **On the plate** the peg sticks until the lateral spring force exceeds ``mu N`` (``N``
+  the pressing force), then slides behind the setpoint at that force.
+* **Entering an opening** the peg slides down the 45 degree lead-in chamfer. The chamfer
+  can push the peg sideways and turn it only as hard as the pressing force allows: with
+  friction, a chamfer loaded by ``N`` gives at most ``N (1 - mu) / (1 + mu)`` across it
+  (the friction angle subtracted from the chamfer angle). The peg enters when the pose
+  where it fits the opening is reachable within that budget: the lateral force
+  ``k_l |dxy|`` plus the couple ``k_yaw |dyaw| / r`` (``r`` the peg's radius, the lever
+  of the chamfer forces) it takes to hold it there. At 1 N on a USB-A plug that is about
+  0.1 mm and 0.25 degree beyond the clearance: larger yaw errors jam at the entry.
+* **Inside** the walls are rigid: the peg keeps to the nearest pose where every point of
+  it fits the hole at its depth (a point of the peg ``h`` above the tip, with the tip
+  ``d`` deep, must lie where the hole is at least ``d - h`` deep), and the wrist
+  deflection shows as lateral force and yaw torque. The features inside (a pin, a tongue)
+  have the same lead-in as the opening: a peg pressed onto one passes it when the
+  pressing force can push it into the fit one level down. Sinking further is resisted by the
+  friction of those wall forces (``mu`` times them: jamming), by a grasp tilt the walls
+  must straighten against ``k_tilt`` (wedging), and, in a mating hole, by the seating
+  force over the hole's last ``seating_travel_mm`` (spring contacts, detents), which also
+  retains the seated plug. The peg moves along the axis, either way, only when the
+  spring force exceeds that resistance.
 
-Signed distances are positive inside the free region, in mm, sampled on a grid of
+Success in the simulation is *seated*: the tip at the peg's seated depth in a hole it
+mates. Signed distances are positive inside a region, in mm, sampled on a grid of
 0.02-0.05 mm per hole, built on first approach.
 """
 
@@ -21,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -32,15 +50,16 @@ from bt_insert.sim.peg import PegSpec
 from bt_insert.sim.scene import PlacedHole, Scene
 
 RASTER_MARGIN_MM = 1.5
-"""Border around a hole opening covered by its raster: more than clearance plus chamfer."""
+"""Border around a hole opening covered by its raster, beyond its chamfer."""
 FIT_MARGIN_PX = 0.6
 """Required signed distance of every sample, in raster cells, for a pose to count as fitting."""
-INSERTED_DEPTH_MM = 1.0
-"""Depth past which a captured peg counts as inserted."""
 SEATED_TOLERANCE_MM = 0.05
-"""A captured peg within this of the hole floor is seated."""
+"""A peg within this of its seated depth in a mating hole is seated."""
 PUSH_ITERATIONS = 8
-"""Gauss-Newton steps allowed to slide a peg into its fitting pose."""
+"""Gauss-Newton steps allowed to move a peg into its fitting pose."""
+ENTRY_DEPTH_MARGIN_MM = 0.05
+"""A lead-in test asks for a fit this far below the chamfer's foot."""
+_LEVEL_EPS = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,14 +70,18 @@ class ContactState:
         tip_z: World z of the peg tip.
         rest_z: World z the tip would rest at (the surface under the peg); ``-inf`` when
             the tool is above everything.
-        penetration_mm: How far the setpoint is below ``rest_z`` (the spring compression).
-        hole_index: Hole whose free region holds the peg (captured), or None.
+        penetration_mm: Compression of the axial spring, the tip above the setpoint (0
+            when the setpoint is above the tip: pulling or free).
+        hole_index: Hole whose opening holds the peg's tip (engaged), or None.
         depth_mm: Depth of the tip below the plate top (0 when above it).
-        seated: The captured peg is at the hole floor.
+        seated: The peg is at its seated depth in a hole it mates (a tilted one: where its
+            lowest corner stops it).
         peg_pose: World ``(x, y, yaw)`` of the peg frame.
         deflection: Peg pose minus setpoint pose ``(dx, dy, dyaw)`` from the wrist compliance.
         wrench: ``[Fx, Fy, Fz, Tx, Ty, Tz]`` of the environment on the tool, tool frame
             (N, N m), without sensor noise.
+        resistance_n: Force that held the peg against moving along its axis this cycle
+            (wall friction, tilt wedging, seating force).
     """
 
     tip_z: float
@@ -70,99 +93,132 @@ class ContactState:
     peg_pose: tuple[float, float, float]
     deflection: tuple[float, float, float]
     wrench: FloatArray
+    resistance_n: float = 0.0
 
     @property
     def inserted_hole(self) -> int | None:
-        """Index of the hole the peg is inserted in (captured and past the lead-in)."""
-        if self.hole_index is not None and self.depth_mm >= INSERTED_DEPTH_MM:
-            return self.hole_index
-        return None
+        """Index of the hole the peg is seated in, or None."""
+        return self.hole_index if self.seated else None
 
     @property
     def in_contact(self) -> bool:
-        """True while the contact spring is compressed."""
+        """True while the axial spring is compressed."""
         return self.penetration_mm > 0.0
 
 
-class HoleRaster:
-    """Depth map of one hole on a fine grid, and signed distances of its free regions.
+def _sdf(mask: NDArray[np.uint8], resolution: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Signed distance (mm, positive inside) of a mask and its gradient."""
+    inside = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    outside = cv2.distanceTransform(1 - mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    sdf = np.where(mask > 0, inside - 0.5, 0.5 - outside) * resolution
+    gradient = np.gradient(sdf, resolution)
+    return sdf, np.asarray(gradient[1]), np.asarray(gradient[0])
 
-    A point of the peg whose lower face is ``h`` above the tip is *free* where the hole
-    depth plus ``h`` reaches the hole floor depth: there it does not stop the peg from
-    seating.
+
+class HoleRaster:
+    """Depth map of one hole on a fine grid, with its chamfer and its depth-level regions.
+
+    The hole's depth takes a few values (floor, feature tops, slot floors). A point of
+    the peg that is ``l`` deep below the plate top must lie where the hole is at least
+    ``l`` deep: in the region of the shallowest level at or below ``l``.
 
     Args:
         hole: The placed hole.
-        margin_mm: Border around the opening to cover.
+        margin_mm: Border around the opening to cover, beyond the chamfer.
     """
 
     def __init__(self, hole: PlacedHole, margin_mm: float = RASTER_MARGIN_MM) -> None:
         self.hole = hole
         spec = hole.spec
+        margin = margin_mm + spec.chamfer_mm
         x0, y0, x1, y1 = spec.bounds
         self.resolution = float(np.clip(max(x1 - x0, y1 - y0) / 600.0, 0.02, 0.05))
-        self.origin = np.array([x0 - margin_mm, y0 - margin_mm])
-        self.nx = math.ceil((x1 - x0 + 2 * margin_mm) / self.resolution)
-        self.ny = math.ceil((y1 - y0 + 2 * margin_mm) / self.resolution)
+        self.origin = np.array([x0 - margin, y0 - margin])
+        self.nx = math.ceil((x1 - x0 + 2 * margin) / self.resolution)
+        self.ny = math.ceil((y1 - y0 + 2 * margin) / self.resolution)
         gx = self.origin[0] + (np.arange(self.nx) + 0.5) * self.resolution
         gy = self.origin[1] + (np.arange(self.ny) + 0.5) * self.resolution
         cells = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
         self.depth = spec.depth_at(cells).reshape(self.ny, self.nx).astype(np.float32)
-        self._fields: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        opening = (self.depth > 0.0).astype(np.uint8)
+        self.opening = _sdf(opening, self.resolution)
+        # The lead-in: a 45 degree slope from the plate top down to the opening's edge.
+        chamfer = np.clip(spec.chamfer_mm + self.opening[0], 0.0, spec.chamfer_mm)
+        self.surface_depth = np.where(opening > 0, self.depth, chamfer).astype(np.float32)
+        levels = np.unique(np.round(self.depth[self.depth > 0.0], 4))
+        self.levels = levels.astype(float)
+        self._fields: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
 
-    def free_field(self, profile_mm: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Signed distance to the free region of points with the given profile, and its gradient.
+    def level_index(self, depth_mm: FloatArray) -> NDArray[np.intp]:
+        """Level region each depth needs: -1 above the plate top, else an index into
+        :attr:`levels` (the deepest when below every floor)."""
+        index = np.searchsorted(self.levels, depth_mm - _LEVEL_EPS)
+        index = np.minimum(index, len(self.levels) - 1)
+        return np.where(depth_mm > _LEVEL_EPS, index, -1).astype(np.intp)
+
+    def level_field(self, index: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Signed distance to where the hole is at least ``levels[index]`` deep, and gradient.
 
         Args:
-            profile_mm: Height of the peg's lower face above the tip at those points.
+            index: Level index.
 
         Returns:
             ``(sdf, d sdf / dx, d sdf / dy)`` rasters, mm and unitless.
         """
-        key = round(profile_mm, 6)
-        if key not in self._fields:
-            free = (self.depth + profile_mm >= self.hole.spec.depth_mm - 1e-6).astype(np.uint8)
-            inside = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-            outside = cv2.distanceTransform(1 - free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-            sdf = np.where(free > 0, inside - 0.5, 0.5 - outside) * self.resolution
-            gradient = np.gradient(sdf, self.resolution)
-            self._fields[key] = (sdf, np.asarray(gradient[1]), np.asarray(gradient[0]))
-        return self._fields[key]
+        if index not in self._fields:
+            region = (self.depth >= self.levels[index] - _LEVEL_EPS).astype(np.uint8)
+            self._fields[index] = _sdf(region, self.resolution)
+        return self._fields[index]
 
 
-class _HoleSampler:
-    """One hole's rasters, flattened, evaluated at the held peg's sample points.
+class _LevelSampler:
+    """The samples of the held peg that one depth assignment constrains, over one raster.
 
     Args:
         raster: The hole's raster.
-        class_profiles: Distinct profile heights of the peg's samples.
-        sample_class: Class index of every sample.
+        sample_level: Level index per sample (-1: unconstrained).
     """
 
-    def __init__(
-        self, raster: HoleRaster, class_profiles: FloatArray, sample_class: NDArray[np.intp]
-    ) -> None:
-        fields = [raster.free_field(float(p)) for p in class_profiles]
+    def __init__(self, raster: HoleRaster, sample_level: NDArray[np.intp]) -> None:
+        self.active = np.flatnonzero(sample_level >= 0)
+        used = np.unique(sample_level[self.active])
+        fields = [raster.level_field(int(j)) for j in used]
+        slot = {int(j): k for k, j in enumerate(used)}
+        cells = raster.nx * raster.ny
+        empty = np.zeros(0)
+        self.sdf = np.concatenate([f[0].ravel() for f in fields]) if fields else empty
+        self.gx = np.concatenate([f[1].ravel() for f in fields]) if fields else empty
+        self.gy = np.concatenate([f[2].ravel() for f in fields]) if fields else empty
+        self.offset = np.array([slot[int(j)] * cells for j in sample_level[self.active]], np.intp)
+
+
+class _HoleGrid:
+    """Raster coordinates and lookups of one hole for the held peg's samples.
+
+    Args:
+        raster: The hole's raster.
+    """
+
+    def __init__(self, raster: HoleRaster) -> None:
         self.raster = raster
-        self.sdf = np.concatenate([f[0].ravel() for f in fields])
-        self.gx = np.concatenate([f[1].ravel() for f in fields])
-        self.gy = np.concatenate([f[2].ravel() for f in fields])
-        self.depth = raster.depth.ravel().astype(float)
-        self.offset = sample_class * (raster.nx * raster.ny)
+        self.surface = raster.surface_depth.ravel().astype(float)
+        self.opening = raster.opening[0].ravel().astype(float)
         self._scale = 1.0 / raster.resolution
         self._x0 = raster.origin[0] * self._scale + 0.5
         self._y0 = raster.origin[1] * self._scale + 0.5
+        self._samplers: dict[bytes, _LevelSampler] = {}
+
+    def sampler(self, sample_level: NDArray[np.intp]) -> _LevelSampler:
+        """The sampler of a depth assignment, cached (a peg meets only a few)."""
+        key = sample_level.tobytes()
+        found = self._samplers.get(key)
+        if found is None:
+            found = self._samplers[key] = _LevelSampler(self.raster, sample_level)
+        return found
 
     def grid(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray] | None:
-        """Raster coordinates (cell centres at integers) of hole-frame points.
-
-        Args:
-            x: Hole-frame x of every sample.
-            y: Hole-frame y of every sample.
-
-        Returns:
-            ``(fx, fy)``, or None when any point is off the raster (or on its last cell).
-        """
+        """Raster coordinates (cell centres at integers) of hole-frame points, or None when
+        any is off the raster (or on its last cell)."""
         fx = x * self._scale - self._x0
         fy = y * self._scale - self._y0
         r = self.raster
@@ -173,40 +229,37 @@ class _HoleSampler:
     def grid_clipped(
         self, x: FloatArray, y: FloatArray
     ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-        """Like :meth:`grid`, with off-raster points clipped onto it and flagged.
-
-        Args:
-            x: Hole-frame x of every sample.
-            y: Hole-frame y of every sample.
-
-        Returns:
-            ``(fx, fy, off)``: clipped raster coordinates and the off-raster mask.
-        """
+        """Like :meth:`grid`, with off-raster points clipped onto it and flagged."""
         r = self.raster
         fx = x * self._scale - self._x0
         fy = y * self._scale - self._y0
         off = (fx < 0.0) | (fy < 0.0) | (fx >= r.nx - 1) | (fy >= r.ny - 1)
         return np.clip(fx, 0.0, r.nx - 1.5), np.clip(fy, 0.0, r.ny - 1.5), off
 
+    def nearest(self, fx: FloatArray, fy: FloatArray) -> NDArray[np.intp]:
+        """Flat index of the nearest cell of every point."""
+        return (fy + 0.5).astype(np.intp) * self.raster.nx + (fx + 0.5).astype(np.intp)
+
     def signed_distance(
-        self, fx: FloatArray, fy: FloatArray
+        self, sampler: _LevelSampler, fx: FloatArray, fy: FloatArray
     ) -> tuple[FloatArray, NDArray[np.intp]]:
-        """Bilinear signed distance of every sample to its free region.
+        """Bilinear signed distance of the active samples to their level regions.
 
         Args:
-            fx: Raster x coordinates from :meth:`grid`.
-            fy: Raster y coordinates.
+            sampler: The depth assignment.
+            fx: Raster x of the active samples.
+            fy: Raster y of the active samples.
 
         Returns:
-            The distances in mm, and each sample's nearest flat cell index (class included).
+            Distances in mm and each sample's nearest flat cell index (level included).
         """
         ix = fx.astype(np.intp)
         iy = fy.astype(np.intp)
         wx = fx - ix
         wy = fy - iy
         nx = self.raster.nx
-        base = self.offset + iy * nx + ix
-        s = self.sdf
+        base = sampler.offset + iy * nx + ix
+        s = sampler.sdf
         s00, s01 = s.take(base), s.take(base + 1)
         s10, s11 = s.take(base + nx), s.take(base + nx + 1)
         top = s00 + (s01 - s00) * wx
@@ -214,36 +267,26 @@ class _HoleSampler:
         nearest = base + (wy > 0.5) * nx + (wx > 0.5)
         return sdf, nearest
 
-    def depth_at(self, fx: FloatArray, fy: FloatArray) -> FloatArray:
-        """Hole depth under every sample (nearest cell).
-
-        Args:
-            fx: Raster x coordinates from :meth:`grid`.
-            fy: Raster y coordinates.
-
-        Returns:
-            Depths below the plate top in mm.
-        """
-        return self.depth.take(
-            (fy + 0.5).astype(np.intp) * self.raster.nx + (fx + 0.5).astype(np.intp)
-        )
-
 
 class ContactModel:
     """Peg-scene contact for one held peg.
 
     Args:
         scene: The scene.
-        peg: The held peg.
-        stiffness_n_per_mm: Contact spring along z.
+        peg: The held peg (its ``mates`` name the holes it seats in).
+        stiffness_n_per_mm: Axial spring between the setpoint and the peg tip.
         lateral_stiffness_n_per_mm: Wrist compliance in x and y.
         yaw_stiffness_nm_per_rad: Wrist compliance about the tool axis.
-        capture_yaw_rad: Largest yaw correction the compliance can make.
+        tilt_stiffness_nm_per_rad: Wrist compliance in tilt.
+        friction: Coulomb coefficient between the peg and the plate or hole walls.
         grasp_offset_mm: Peg frame origin in the tool's yaw frame (world axes turned by the
             tool yaw).
         grasp_yaw_rad: Peg frame yaw relative to the tool yaw.
         grasp_tilt_rad: Tilt of the peg axis in the gripper, rotation-vector x and y in
-            the peg frame.
+            the peg frame (small angles).
+
+    Raises:
+        ValueError: If a stiffness is not positive or the friction is outside [0, 1).
     """
 
     def __init__(
@@ -254,19 +297,40 @@ class ContactModel:
         stiffness_n_per_mm: float = 40.0,
         lateral_stiffness_n_per_mm: float = 5.0,
         yaw_stiffness_nm_per_rad: float = 0.5,
-        capture_yaw_rad: float = math.radians(5.0),
+        tilt_stiffness_nm_per_rad: float = 2.0,
+        friction: float = 0.3,
         grasp_offset_mm: tuple[float, float] = (0.0, 0.0),
         grasp_yaw_rad: float = 0.0,
         grasp_tilt_rad: tuple[float, float] = (0.0, 0.0),
     ) -> None:
+        stiffnesses = (
+            stiffness_n_per_mm,
+            lateral_stiffness_n_per_mm,
+            yaw_stiffness_nm_per_rad,
+            tilt_stiffness_nm_per_rad,
+        )
+        if min(stiffnesses) <= 0.0:
+            raise ValueError(f"ContactModel: stiffnesses must be positive, got {stiffnesses}")
+        if not 0.0 <= friction < 1.0:
+            raise ValueError(f"ContactModel: friction must be in [0, 1), got {friction}")
         self.scene = scene
         self.peg = peg
         self.stiffness = stiffness_n_per_mm
         self.lateral_stiffness = lateral_stiffness_n_per_mm
         self.yaw_stiffness = yaw_stiffness_nm_per_rad
-        self.capture_yaw = capture_yaw_rad
+        self.tilt_stiffness = tilt_stiffness_nm_per_rad
+        self.friction = friction
         self.grasp_offset = np.asarray(grasp_offset_mm, dtype=float)
         self.grasp_yaw = grasp_yaw_rad
+        self.grasp_tilt = (float(grasp_tilt_rad[0]), float(grasp_tilt_rad[1]))
+        # Lateral displacement of the peg axis per mm of height, peg frame (small angles).
+        self._lean = np.array([self.grasp_tilt[1], -self.grasp_tilt[0]])
+        # The chamfer's usable share of the pressing force, across it: tan(45 deg - atan mu).
+        self._chamfer_gain = (1.0 - friction) / (1.0 + friction)
+        # Yaw in mm-equivalents so that one Euclidean metric weighs the wrist's energy.
+        self._yaw_scale = math.sqrt(1e3 * yaw_stiffness_nm_per_rad / lateral_stiffness_n_per_mm)
+        self._lever = max(peg.mating_radius, 1.0)
+        self._turns = peg.symmetry != 0.0
         points, profile = peg.contact_samples()
         self._points = points
         self._px = np.ascontiguousarray(points[:, 0])
@@ -274,20 +338,37 @@ class ContactModel:
         self._class_profiles, sample_class = np.unique(profile, return_inverse=True)
         # A tilted peg rests on its lowest corner: the tilt raises or lowers each sample's
         # face (small angles; which samples fit where stays the untilted profile's).
-        self.grasp_tilt = (float(grasp_tilt_rad[0]), float(grasp_tilt_rad[1]))
         self._profile = profile + self.grasp_tilt[0] * self._py - self.grasp_tilt[1] * self._px
+        # A tilted peg bottoms on a corner: its tip centre may stop this much short of the
+        # depth an upright one seats at.
+        self._tilt_slack = float(np.abs(self._profile - profile).max())
         self._class = sample_class.astype(np.intp)
+        # The outer walls of the mating part, for the tilt: they meet the hole's rim.
+        self._rim = np.flatnonzero(profile <= self._class_profiles[0] + 1e-9)
         self._min_profile = float(self._profile.min())
+        self._mates = {h.index for h in scene.mating_holes(peg)}
         self._hole_centres = np.array([h.xy for h in scene.holes]).reshape(-1, 2)
-        self._hole_reach = np.array([h.spec.radius + RASTER_MARGIN_MM for h in scene.holes])
+        self._hole_reach = np.array(
+            [h.spec.radius + h.spec.chamfer_mm + RASTER_MARGIN_MM for h in scene.holes]
+        )
         self._peg_reach = peg.radius + float(np.linalg.norm(self.grasp_offset))
-        self._samplers: dict[int, _HoleSampler] = {}
-        self._z_max = scene.z_range[1]
-        self._captured: int | None = None
+        self._grids: dict[int, _HoleGrid] = {}
+        # Above this the peg touches nothing (a tilted peg's lowest corner is below its tip).
+        self._z_max = scene.z_range[1] - min(0.0, self._min_profile)
+        self._engaged: int | None = None
         self._pose = (0.0, 0.0, 0.0)
-        self._last_target: tuple[float, float, float] | None = None
-        self._failed_capture: tuple[float, float, float] | None = None
-        self._rest_cache: tuple[tuple[float, float, float] | None, float] = (None, -math.inf)
+        self._tip_z = math.inf
+        self._pressing = 0.0
+        self._rest_cache: tuple[tuple[int | None, tuple[float, float, float]] | None, float] = (
+            None,
+            -math.inf,
+        )
+        self._inside_cache: tuple[Any, ...] = (None, None, None)
+        self._far: tuple[int, float, tuple[float, float, float], float] | None = None
+        """The last lead-in test that found the peg far outside: hole, depth, pose, worst."""
+        self._reach_lever = float(np.hypot(self._px, self._py).max())
+        self._refused: tuple[int, tuple[float, float, float], float, float] | None = None
+        """The last passage refused: hole, start pose, depth, and the force it needed."""
         self._state: ContactState | None = None
 
     @property
@@ -323,18 +404,21 @@ class ContactModel:
         return geometry.se2_apply(pose[0], pose[1], pose[2], self._points)
 
     def reset(self) -> None:
-        """Forgets a capture (the peg was taken out of the scene)."""
-        self._captured = None
-        self._state = None
-        self._last_target = None
-        self._failed_capture = None
+        """Forgets the peg's contact history (it was taken out of the scene)."""
+        self._inside_cache = (None, None, None)
         self._rest_cache = (None, -math.inf)
+        self._far = None
+        self._engaged = None
+        self._state = None
+        self._tip_z = math.inf
+        self._pressing = 0.0
+        self._refused = None
 
     def update(self, T_world_tool: FloatArray) -> ContactState:
         """Moves the tool to a new setpoint and solves the contact there.
 
         Args:
-            T_world_tool: Setpoint of the tool (tool-down; tilt is ignored).
+            T_world_tool: Setpoint of the tool (tool-down; its own tilt is ignored).
 
         Returns:
             The new contact state.
@@ -342,37 +426,52 @@ class ContactModel:
         z_set = float(T_world_tool[2, 3])
         target = self.peg_pose(T_world_tool)
         top = self.scene.plate.top_z
-        if self._captured is not None and z_set > top:
-            self._captured = None
-        near = self._captured if self._captured is not None else self._nearest_hole(target)
-        if self._captured is not None:
-            pose = self._follow(self._captured, target)
+        first = self._state is None
+        if first:
+            self._pose = target
+        engaged = self._engaged
+        resistance = 0.0
+        tilt_torque = np.zeros(2)
+        if engaged is not None:
+            depth = top - self._tip_z
+            pose = self._inside(engaged, target, depth)
+            rest_z = self._rest_height(pose, engaged)
+            if rest_z >= z_set and top - rest_z < self._grid(engaged).raster.levels[-1] - 1e-3:
+                # Pressed onto a feature inside (a pin, a tongue): its lead-in lets the peg
+                # past where the pressing force can push it into the fit one level down.
+                depth_next = top - rest_z + self._lead_in(engaged)
+                deeper = self._pass(engaged, target, depth_next, start=pose)
+                if deeper is not None:
+                    pose = deeper
+                    rest_z = self._rest_height(pose, engaged)
+            resistance, tilt_torque = self._resistance(engaged, pose, target, depth)
         else:
-            pose = target
-            # A failed capture fails again at the same pose: skip it while the tool rests.
-            if near is not None and z_set <= top and target != self._failed_capture:
-                fitted = self._capture(near, target)
-                if fitted is None:
-                    self._failed_capture = target
-                else:
-                    self._captured = near
-                    pose = fitted
-        if z_set > self._z_max:
-            rest_z = -math.inf
-        elif pose == self._rest_cache[0]:
-            rest_z = self._rest_cache[1]
-        else:
-            rest_z = self._rest_height(pose, near)
-            self._rest_cache = (pose, rest_z)
-        tip_z = max(z_set, rest_z)
-        penetration = max(0.0, rest_z - z_set)
-        self._pose = pose
-        self._last_target = target
+            pose = self._on_surface(target)
+            near = self._nearest_hole(pose)
+            entered = None
+            if near is not None and z_set <= top + 1.0:
+                entered = self._pass(near, target, self._entry_depth(near))
+            if entered is not None:
+                engaged, pose = near, entered
+            rest_z = -math.inf if z_set > self._z_max else self._rest_height(pose, near)
+            if near is not None and engaged is None and math.isfinite(rest_z):
+                # Refused at the entry: the peg stands on the lead-in, however close to
+                # fitting it is (within a raster cell of the wall) until pressed in.
+                rest_z = max(rest_z, top - self._entry_depth(near))
+        tip_z = self._axial(z_set, rest_z, resistance, first)
         depth = max(0.0, top - tip_z)
-        seated = False
-        if self._captured is not None:
-            floor = self.scene.holes[self._captured].spec.depth_mm
-            seated = depth >= floor - SEATED_TOLERANCE_MM
+        if engaged is not None and depth <= 0.0:
+            engaged = None  # pulled out
+        self._engaged = engaged
+        self._pose = pose
+        self._tip_z = tip_z
+        compression = tip_z - z_set
+        self._pressing = self.stiffness * max(0.0, compression)
+        seated = (
+            engaged in self._mates
+            and self.peg.seated_depth_mm is not None
+            and depth >= self.peg.seated_depth_mm - SEATED_TOLERANCE_MM - self._tilt_slack
+        )
         deflection = (
             pose[0] - target[0],
             pose[1] - target[1],
@@ -381,25 +480,262 @@ class ContactModel:
         self._state = ContactState(
             tip_z=tip_z,
             rest_z=rest_z,
-            penetration_mm=penetration,
-            hole_index=self._captured,
+            penetration_mm=max(0.0, compression),
+            hole_index=engaged,
             depth_mm=depth,
-            seated=seated,
+            seated=bool(seated),
             peg_pose=pose,
             deflection=deflection,
-            wrench=self._wrench(T_world_tool, penetration, deflection),
+            wrench=self._wrench(T_world_tool, compression, deflection, tilt_torque),
+            resistance_n=resistance,
         )
         return self._state
 
+    # --- the three regimes -------------------------------------------------------------
+
+    def _on_surface(self, target: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Stick-slip on a flat surface: the peg lags the setpoint by at most ``mu N / k_l``."""
+        if self._pressing <= 0.0 or self.friction == 0.0:
+            return target
+        x, y, _ = self._pose
+        dx, dy = x - target[0], y - target[1]
+        lag = math.hypot(dx, dy)
+        limit = self.friction * self._pressing / self.lateral_stiffness
+        if lag <= limit:
+            return x, y, target[2]
+        scale = limit / lag
+        return target[0] + dx * scale, target[1] + dy * scale, target[2]
+
+    def _pass(
+        self,
+        index: int,
+        target: tuple[float, float, float],
+        depth: float,
+        start: tuple[float, float, float] | None = None,
+    ) -> tuple[float, float, float] | None:
+        """The pose a lead-in pushes the peg into so that its tip can reach ``depth``.
+
+        The peg stands on a chamfer (the opening's, or a feature's inside) at ``start``
+        (the setpoint's pose when None); the pose near it where the peg fits at ``depth``
+        is taken when the pressing force can hold it there against the wrist, pulled
+        towards the setpoint. None when there is no such pose within the chamfer's reach
+        or the force falls short (then the peg stays where it stands).
+        """
+        budget = self._chamfer_gain * self._pressing
+        origin = target if start is None else start
+        key = (index, origin, round(depth, 4))
+        refused = self._refused
+        if refused is not None and refused[:3] == key and budget <= refused[3]:
+            return None  # the same passage failed for want of force; it still lacks it
+        reach = self._lead_in(index)
+        far = self._far
+        if far is not None and far[:2] == (index, round(depth, 4)):
+            # Signed distances change by at most the distance a sample moves: while the
+            # peg is still that far beyond the lead-in, no projection can succeed.
+            _, _, (x0, y0, yaw0), worst = far
+            moved = math.hypot(origin[0] - x0, origin[1] - y0)
+            moved += self._reach_lever * abs(geometry.angle_difference(origin[2], yaw0))
+            if worst + moved < -reach:
+                return None
+        grid = self._grid(index)
+        sampler = grid.sampler(self._levels(grid, depth))
+        if not sampler.active.size:
+            return None
+        pose_h = self._to_hole(index, target)
+        fitted, worst = self._project(grid, sampler, self._to_hole(index, origin), reach)
+        # Off the raster (-inf) says nothing about how far: test again next cycle.
+        far_away = math.isfinite(worst) and worst < -2.0 * reach
+        self._far = (index, round(depth, 4), origin, worst) if far_away else None
+        if fitted is None:
+            self._refused = (*key, math.inf)
+            return None
+        need = (
+            self.lateral_stiffness * math.hypot(fitted[0] - pose_h[0], fitted[1] - pose_h[1])
+            + 1e3 * self.yaw_stiffness * abs(fitted[2] - pose_h[2]) / self._lever
+        )
+        if need > budget + 1e-9:
+            self._refused = (*key, need)
+            return None
+        self._refused = None
+        return self._to_world(index, fitted)
+
+    def _inside(
+        self, index: int, target: tuple[float, float, float], depth: float
+    ) -> tuple[float, float, float]:
+        """The nearest pose to the setpoint that keeps to the walls at the tip's depth."""
+        grid = self._grid(index)
+        sampler = grid.sampler(self._levels(grid, depth))
+        if not sampler.active.size:
+            return target
+        # The setpoint only moving along the axis (sinking, pressing) leaves the peg where
+        # the same walls put it.
+        if self._inside_cache[:2] == (target, sampler):
+            return self._inside_cache[2]
+        fitted, _ = self._project(grid, sampler, self._to_hole(index, target), reach=math.inf)
+        # Jammed: no fitting pose near the setpoint; the peg stays where it last fitted.
+        pose = self._pose if fitted is None else self._to_world(index, fitted)
+        self._inside_cache = (target, sampler, pose)
+        return pose
+
+    def _resistance(
+        self,
+        index: int,
+        pose: tuple[float, float, float],
+        target: tuple[float, float, float],
+        depth: float,
+    ) -> tuple[float, FloatArray]:
+        """Axial force the hole holds the peg with, and the wrist's tilt torque (N m)."""
+        kl = self.lateral_stiffness
+        lateral = kl * math.hypot(pose[0] - target[0], pose[1] - target[1])
+        couple = 1e3 * self.yaw_stiffness * abs(geometry.angle_difference(pose[2], target[2]))
+        walls = lateral + couple / self._lever
+        tilt_torque = np.zeros(2)
+        if depth > 0.0 and np.any(self._lean):
+            # Straightening a tilted peg over the depth d takes k_tilt * delta / d, which two
+            # wall contacts d apart provide with forces k_tilt * delta / d^2.
+            delta = self._tilt_misfit(index, pose, depth)
+            if delta > 0.0:
+                correction = delta / depth
+                walls += 2e3 * self.tilt_stiffness * correction / depth
+                lean = self._lean / float(np.linalg.norm(self._lean))
+                tilt_torque = self.tilt_stiffness * correction * np.array([-lean[1], lean[0]])
+        resistance = self.friction * walls
+        spec = self.scene.holes[index].spec
+        seated_depth = self.peg.seated_depth_mm
+        # From where the spring contacts begin down to the seated plug, which they retain:
+        # pulling it out takes the same force.
+        if (
+            index in self._mates
+            and seated_depth is not None
+            and depth >= seated_depth - spec.seating_travel_mm
+        ):
+            resistance += spec.seating_force_n
+        return resistance, tilt_torque
+
+    def _tilt_misfit(self, index: int, pose: tuple[float, float, float], depth: float) -> float:
+        """How far the tilted peg's section at the plate top overlaps the opening's walls."""
+        grid = self._grid(index)
+        pose_h = self._to_hole(index, pose)
+        c, s = math.cos(pose_h[2]), math.sin(pose_h[2])
+        lean = self._lean * depth
+        lx, ly = c * lean[0] - s * lean[1], s * lean[0] + c * lean[1]
+        px, py = self._px[self._rim], self._py[self._rim]
+        x = c * px - s * py + pose_h[0] + lx
+        y = s * px + c * py + pose_h[1] + ly
+        fx, fy, off = grid.grid_clipped(x, y)
+        inside = grid.opening.take(grid.nearest(fx, fy))
+        worst = float(np.where(off, -RASTER_MARGIN_MM, inside).min())
+        return max(0.0, -worst)
+
+    def _axial(self, z_set: float, rest_z: float, resistance: float, first: bool) -> float:
+        """The tip's height: it moves with the setpoint once the spring beats the resistance."""
+        if first or not math.isfinite(self._tip_z):
+            return max(z_set, rest_z)
+        give = resistance / self.stiffness
+        # Pushed down it sinks to where the spring force equals the resistance; pulled up
+        # it follows the setpoint as soon as the pull exceeds it.
+        tip = min(max(self._tip_z, z_set - give), z_set + give)
+        return max(tip, rest_z)
+
+    # --- geometry helpers --------------------------------------------------------------
+
+    def _lead_in(self, index: int) -> float:
+        """Width of a hole's chamfers: the opening's and its features' alike."""
+        return self.scene.holes[index].spec.chamfer_mm + ENTRY_DEPTH_MARGIN_MM
+
+    def _entry_depth(self, index: int) -> float:
+        """Depth at which a peg entering a hole is past its chamfer and inside the walls."""
+        levels = self._grid(index).raster.levels
+        depth = self._lead_in(index)
+        return min(depth, float(levels[0])) if len(levels) else depth
+
+    def _levels(self, grid: _HoleGrid, depth: float) -> NDArray[np.intp]:
+        """Level region of every sample with the tip ``depth`` below the plate top."""
+        per_class = grid.raster.level_index(depth - self._class_profiles)
+        return per_class[self._class]
+
+    def _project(
+        self,
+        grid: _HoleGrid,
+        sampler: _LevelSampler,
+        pose_h: tuple[float, float, float],
+        reach: float,
+    ) -> tuple[tuple[float, float, float] | None, float]:
+        """Gauss-Newton from ``pose_h`` until every active sample clears the margin.
+
+        Yaw is measured in mm-equivalents of the wrist's stiffness, so the correction found
+        is the one the wrist resists least. Gives up (None) when the pose starts more than
+        ``reach`` outside, stops improving (wedged, or keyed the wrong way) or leaves the
+        raster.
+
+        Returns:
+            The fitting pose (or None), and the worst signed distance at ``pose_h``
+            (``-inf`` off the raster).
+        """
+        u, v, phi = pose_h
+        goal = FIT_MARGIN_PX * grid.raster.resolution
+        margin = 1.5 * goal
+        active = sampler.active
+        px, py = self._px[active], self._py[active]
+        previous = -math.inf
+        first = -math.inf
+        k = self._yaw_scale
+        for iteration in range(PUSH_ITERATIONS + 1):
+            c, s = math.cos(phi), math.sin(phi)
+            rx = c * px - s * py
+            ry = s * px + c * py
+            g = grid.grid(rx + u, ry + v)
+            if g is None:
+                return None, first
+            sdf, nearest = grid.signed_distance(sampler, *g)
+            worst = float(sdf.min())
+            if iteration == 0:
+                first = worst
+            if worst >= goal:
+                return (u, v, phi), first
+            if iteration == 0 and worst < -reach:
+                return None, first
+            if iteration == PUSH_ITERATIONS or (worst <= previous + 1e-4 and worst < -goal):
+                return None, first
+            previous = worst
+            # Only the worst-violating samples set the step (an active set): pushing every
+            # violating sample onto the margin would drag the peg sideways along the walls
+            # it only grazes, away from the nearest fit.
+            bad = np.flatnonzero(sdf < (margin if worst >= 0.0 else min(margin, 0.5 * worst)))
+            gx = sampler.gx.take(nearest[bad])
+            gy = sampler.gy.take(nearest[bad])
+            # A round peg has no yaw to correct: turning it changes nothing.
+            torque = (gy * rx[bad] - gx * ry[bad]) / k if self._turns else np.zeros(len(bad))
+            J = np.column_stack([gx, gy, torque])
+            r = sdf[bad] - margin
+            JTJ = J.T @ J
+            step = np.linalg.solve(JTJ + 1e-4 * np.eye(3) + 1e-3 * np.diag(np.diag(JTJ)), -J.T @ r)
+            move = math.hypot(step[0], step[1])
+            if move > 0.2:
+                step[:2] *= 0.2 / move
+            u += float(step[0])
+            v += float(step[1])
+            phi += float(np.clip(step[2] / k, -0.02, 0.02))
+        return None, first
+
     def _wrench(
-        self, T_world_tool: FloatArray, penetration: float, deflection: tuple[float, float, float]
+        self,
+        T_world_tool: FloatArray,
+        compression: float,
+        deflection: tuple[float, float, float],
+        tilt_torque: FloatArray,
     ) -> FloatArray:
         kl = self.lateral_stiffness
-        force = np.array([kl * deflection[0], kl * deflection[1], self.stiffness * penetration])
+        force = np.array([kl * deflection[0], kl * deflection[1], self.stiffness * compression])
         R = np.asarray(T_world_tool, dtype=float)[:3, :3]
         out = np.empty(6)
         out[:3] = R.T @ force
         out[3:] = R[2] * (self.yaw_stiffness * deflection[2])
+        if np.any(tilt_torque):
+            # The tilt torque is about the peg's own x and y axes, turned into the tool frame.
+            c, s = math.cos(self.grasp_yaw), math.sin(self.grasp_yaw)
+            out[3] += c * tilt_torque[0] - s * tilt_torque[1]
+            out[4] += s * tilt_torque[0] + c * tilt_torque[1]
         return out
 
     def _nearest_hole(self, pose: tuple[float, float, float]) -> int | None:
@@ -411,11 +747,10 @@ class ContactModel:
             return None
         return int(np.argmin(np.where(reachable, d, np.inf)))
 
-    def _sampler(self, index: int) -> _HoleSampler:
-        if index not in self._samplers:
-            raster = HoleRaster(self.scene.holes[index])
-            self._samplers[index] = _HoleSampler(raster, self._class_profiles, self._class)
-        return self._samplers[index]
+    def _grid(self, index: int) -> _HoleGrid:
+        if index not in self._grids:
+            self._grids[index] = _HoleGrid(HoleRaster(self.scene.holes[index]))
+        return self._grids[index]
 
     def _to_hole(self, index: int, pose: tuple[float, float, float]) -> tuple[float, float, float]:
         T = self.scene.holes[index].T_world_hole
@@ -433,125 +768,35 @@ class ContactModel:
         y = T[1, 0] * u + T[1, 1] * v + T[1, 3]
         return float(x), float(y), geometry.wrap_angle(pose_h[2] + math.atan2(T[1, 0], T[0, 0]))
 
-    def _samples_in_hole(
-        self, pose_h: tuple[float, float, float]
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Hole-frame x, y of every sample and the rotated offsets from the peg origin."""
-        c, s = math.cos(pose_h[2]), math.sin(pose_h[2])
-        rx = c * self._px - s * self._py
-        ry = s * self._px + c * self._py
-        return rx + pose_h[0], ry + pose_h[1], rx, ry
-
-    def _worst(self, sampler: _HoleSampler, pose_h: tuple[float, float, float]) -> float:
-        x, y, _, _ = self._samples_in_hole(pose_h)
-        g = sampler.grid(x, y)
-        return -math.inf if g is None else float(sampler.signed_distance(*g)[0].min())
-
-    def _probe(
-        self, index: int, pose: tuple[float, float, float]
-    ) -> tuple[tuple[float, float, float], float, float]:
-        """Hole-frame pose, worst signed distance and rest height at a world pose.
-
-        One pass over the samples gives both: the rest height is needed in the same cycle
-        whenever the peg stays at ``pose``.
-        """
-        sampler = self._sampler(index)
-        pose_h = self._to_hole(index, pose)
-        x, y, _, _ = self._samples_in_hole(pose_h)
-        g = sampler.grid(x, y)
-        if g is None:
-            return pose_h, -math.inf, self._rest_height(pose, index)
-        lowest = float((sampler.depth_at(*g) + self._profile).min())
-        worst = float(sampler.signed_distance(*g)[0].min())
-        return pose_h, worst, self.scene.plate.top_z - lowest
-
-    def _capture(
-        self, index: int, target: tuple[float, float, float]
-    ) -> tuple[float, float, float] | None:
-        sampler = self._sampler(index)
-        spec = self.scene.holes[index].spec
-        pose_h, worst, rest_z = self._probe(index, target)
-        self._rest_cache = (target, rest_z)
-        if worst >= FIT_MARGIN_PX * sampler.raster.resolution:
-            return target
-        if worst < -spec.chamfer_mm:
-            return None
-        fitted = self._push_in(sampler, pose_h)
-        if fitted is None:
-            return None
-        shift = math.hypot(fitted[0] - pose_h[0], fitted[1] - pose_h[1])
-        turn = abs(geometry.angle_difference(fitted[2], pose_h[2]))
-        if shift > 2.0 * (spec.clearance_mm + spec.chamfer_mm) or turn > self.capture_yaw:
-            return None
-        return self._to_world(index, fitted)
-
-    def _follow(self, index: int, target: tuple[float, float, float]) -> tuple[float, float, float]:
-        if target == self._last_target:
-            return self._pose
-        sampler = self._sampler(index)
-        spec = self.scene.holes[index].spec
-        pose_h, worst, rest_z = self._probe(index, target)
-        if worst >= FIT_MARGIN_PX * sampler.raster.resolution:
-            self._rest_cache = (target, rest_z)
-            return target
-        # Jammed: the wrist deflects further and the peg stays where it last fitted.
-        if worst < -(spec.clearance_mm + spec.chamfer_mm):
-            return self._pose
-        fitted = self._push_in(sampler, pose_h)
-        return self._pose if fitted is None else self._to_world(index, fitted)
-
-    def _push_in(
-        self, sampler: _HoleSampler, pose_h: tuple[float, float, float]
-    ) -> tuple[float, float, float] | None:
-        """Gauss-Newton on the violated samples until every sample clears the margin."""
-        u, v, phi = pose_h
-        goal = FIT_MARGIN_PX * sampler.raster.resolution
-        margin = 1.5 * goal
-        previous = -math.inf
-        for _ in range(PUSH_ITERATIONS):
-            x, y, rx, ry = self._samples_in_hole((u, v, phi))
-            g = sampler.grid(x, y)
-            if g is None:
-                return None
-            sdf, nearest = sampler.signed_distance(*g)
-            worst = float(sdf.min())
-            if worst >= goal:
-                return u, v, phi
-            if worst <= previous + 1e-4 and worst < -goal:
-                return None  # no progress: wedged or keyed the wrong way
-            previous = worst
-            bad = np.flatnonzero(sdf < margin)
-            gx = sampler.gx.take(nearest[bad])
-            gy = sampler.gy.take(nearest[bad])
-            J = np.column_stack([gx, gy, gy * rx[bad] - gx * ry[bad]])
-            r = sdf[bad] - margin
-            JTJ = J.T @ J
-            step = np.linalg.solve(JTJ + 1e-4 * np.eye(3) + 1e-3 * np.diag(np.diag(JTJ)), -J.T @ r)
-            move = math.hypot(step[0], step[1])
-            if move > 0.2:
-                step[:2] *= 0.2 / move
-            u += float(step[0])
-            v += float(step[1])
-            phi += float(np.clip(step[2], -0.02, 0.02))
-        return (u, v, phi) if self._worst(sampler, (u, v, phi)) >= goal else None
-
     def _rest_height(self, pose: tuple[float, float, float], near: int | None) -> float:
+        """Highest tip height at which no face of the peg is below the surface under it."""
+        # The peg often stands still (pressing, seating, held): the surface under it too.
+        if self._rest_cache[0] == (near, pose):
+            return self._rest_cache[1]
+        rest = self._rest_height_at(pose, near)
+        self._rest_cache = ((near, pose), rest)
+        return rest
+
+    def _rest_height_at(self, pose: tuple[float, float, float], near: int | None) -> float:
         plate = self.scene.plate
         if near is None:
             if plate.contains(np.array([[pose[0], pose[1]]]), margin=self._peg_reach)[0]:
                 return plate.top_z - self._min_profile
             return float(np.max(self.scene.height(self.footprint(pose)) - self._profile))
-        sampler = self._sampler(near)
-        x, y, _, _ = self._samples_in_hole(self._to_hole(near, pose))
-        g = sampler.grid(x, y)
-        if g is not None:
-            return float(plate.top_z - (sampler.depth_at(*g) + self._profile).min())
-        # Part of the peg reaches past the raster. That part stands on bare plate unless the
-        # peg also reaches another hole or the plate edge; then the scene answers for all.
+        grid = self._grid(near)
+        pose_h = self._to_hole(near, pose)
+        c, s = math.cos(pose_h[2]), math.sin(pose_h[2])
+        x = c * self._px - s * self._py + pose_h[0]
+        y = s * self._px + c * self._py + pose_h[1]
+        fx, fy, off = grid.grid_clipped(x, y)
+        depth = grid.surface.take(grid.nearest(fx, fy))
+        if not off.any():
+            return float(plate.top_z - (depth + self._profile).min())
+        # Part of the peg (its housing, say) reaches past the raster. That part stands on
+        # bare plate unless the peg also reaches another hole or the plate edge; then the
+        # scene answers for all.
         d = np.hypot(self._hole_centres[:, 0] - pose[0], self._hole_centres[:, 1] - pose[1])
         alone = np.count_nonzero(d < self._hole_reach + self._peg_reach) <= 1
         if alone and plate.contains(np.array([[pose[0], pose[1]]]), margin=self._peg_reach)[0]:
-            fx, fy, off = sampler.grid_clipped(x, y)
-            depth = np.where(off, 0.0, sampler.depth_at(fx, fy))
-            return float(plate.top_z - (depth + self._profile).min())
+            return float(plate.top_z - (np.where(off, 0.0, depth) + self._profile).min())
         return float(np.max(self.scene.height(self.footprint(pose)) - self._profile))

@@ -9,12 +9,17 @@ connector needs a new file, not new code.
 Frames: the world has z up and the table top at ``table_z``. Each hole has its own frame
 with the origin on the plate top at the opening's area centroid, z up, and x along the
 hole's canonical (long) axis; outlines and features are given in that frame.
+
+Pegs are defined apart from holes (:mod:`bt_insert.sim.peg`): a scene holds the plugs of
+its file, each naming the holes it mates, and for every hole no plug mates, that hole's
+negative. Holes of the same shape mate the same pegs, so a peg may have several mates.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Literal
 
@@ -32,6 +37,7 @@ from bt_insert.sim.heightfield import (
     LABEL_TABLE,
     DetailRegion,
 )
+from bt_insert.sim.peg import PegSpec, peg_for
 
 SYMMETRY_MISMATCH = 0.005
 """Largest fraction of a hole's area allowed to change under a rotation it is symmetric to."""
@@ -68,13 +74,15 @@ class FeatureSpec:
         name: Feature name (``tongue``, ``latch``, ``pin``).
         kind: ``solid``: material rising from the hole floor up to ``depth_mm`` below the
             plate top. ``slot``: an extra cavity open from the plate top down to
-            ``depth_mm``; it may reach outside the main outline.
+            ``depth_mm``; it may reach outside the main outline. ``opening``: a cavity like
+            a slot that stands apart from the main outline (the other blade slots of a
+            mains socket).
         outline_mm: ``(N, 2)`` counter-clockwise polygon.
         depth_mm: Depth of the feature's top face (solid) or floor (slot) below the plate top.
     """
 
     name: str
-    kind: Literal["solid", "slot"]
+    kind: Literal["solid", "slot", "opening"]
     outline_mm: FloatArray
     depth_mm: float
 
@@ -91,6 +99,10 @@ class HoleSpec:
         features: Internal solids and slots.
         clearance_mm: Gap between this hole and its mating peg on each side.
         chamfer_mm: Width of the 45 degree lead-in around the opening.
+        seating_force_n: Force that pushes a mating peg through the last
+            ``seating_travel_mm`` before it seats (the receptacle's spring contacts and
+            detents); 0 for a plain fit.
+        seating_travel_mm: Travel over which the seating force acts.
         symmetry: Rotational period in radians derived from the shape: ``2 pi`` for a
             keyed hole, ``pi`` for a rectangle or a stadium, ``0`` for a round hole.
     """
@@ -101,6 +113,8 @@ class HoleSpec:
     features: tuple[FeatureSpec, ...] = ()
     clearance_mm: float = 0.2
     chamfer_mm: float = 0.35
+    seating_force_n: float = 0.0
+    seating_travel_mm: float = 1.5
     symmetry: float = field(init=False)
 
     def __post_init__(self) -> None:
@@ -113,8 +127,8 @@ class HoleSpec:
 
     @property
     def slots(self) -> tuple[FeatureSpec, ...]:
-        """The slot features."""
-        return tuple(f for f in self.features if f.kind == "slot")
+        """The cavities besides the outline: slots and separate openings."""
+        return tuple(f for f in self.features if f.kind != "solid")
 
     @property
     def cavities(self) -> tuple[FloatArray, ...]:
@@ -163,35 +177,83 @@ class HoleSpec:
             depth = np.where(inside, np.minimum(depth, solid.depth_mm), depth)
         return depth
 
+    def same_shape(self, other: HoleSpec) -> bool:
+        """Whether another hole has this one's shape (its name and seating aside).
+
+        Args:
+            other: The other hole.
+
+        Returns:
+            True when outline, depth, features, clearance and chamfer agree to 1 um.
+        """
+
+        def close(a: FloatArray, b: FloatArray) -> bool:
+            return a.shape == b.shape and bool(np.allclose(a, b, atol=1e-3))
+
+        return (
+            close(self.outline_mm, other.outline_mm)
+            and abs(self.depth_mm - other.depth_mm) <= 1e-3
+            and abs(self.clearance_mm - other.clearance_mm) <= 1e-6
+            and abs(self.chamfer_mm - other.chamfer_mm) <= 1e-6
+            and len(self.features) == len(other.features)
+            and all(
+                f.kind == g.kind
+                and abs(f.depth_mm - g.depth_mm) <= 1e-3
+                and close(f.outline_mm, g.outline_mm)
+                for f, g in zip(self.features, other.features, strict=True)
+            )
+        )
+
 
 def rotational_period(hole: HoleSpec, samples: int = 3000) -> float:
     """Smallest rotation that maps a hole's depth profile onto itself.
-
-    Compares the depth at seeded random points with the depth at the same points rotated;
-    a rotation counts as a symmetry when under :data:`SYMMETRY_MISMATCH` of the opening's
-    area changes. A hole symmetric under rotations that are not multiples of any
-    ``2 pi / n`` up to 12 is round.
 
     Args:
         hole: The hole.
         samples: Number of random points in the bounding disc.
 
     Returns:
+        The period in radians (see :func:`profile_period`).
+    """
+    r = max(float(np.linalg.norm(c, axis=1).max()) for c in hole.cavities)
+    return profile_period(hole.depth_at, r, samples)
+
+
+def profile_period(
+    profile: Callable[[FloatArray], FloatArray], radius: float, samples: int = 3000
+) -> float:
+    """Smallest rotation about the origin that maps a profile onto itself.
+
+    Compares the profile at seeded random points with the profile at the same points
+    rotated; a rotation counts as a symmetry when under :data:`SYMMETRY_MISMATCH` of the
+    covered area changes. A profile symmetric under rotations that are not multiples of
+    any ``2 pi / n`` up to 12 is round. Points outside the shape carry NaN or 0.
+
+    Args:
+        profile: Values at ``(N, 2)`` points (a hole's depth, a peg's face heights).
+        radius: Radius of the disc the shape lies in.
+        samples: Number of random points in the disc.
+
+    Returns:
         The period in radians: ``2 pi / n`` for the largest matching ``n`` in 1..12, or 0
-        for a round hole.
+        for a round shape.
     """
     rng = np.random.default_rng(12345)
-    r = max(float(np.linalg.norm(c, axis=1).max()) for c in hole.cavities)
-    radius = r * np.sqrt(rng.random(samples))
+    r = radius * np.sqrt(rng.random(samples))
     angle = rng.random(samples) * 2.0 * math.pi
-    pts = np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
-    base = hole.depth_at(pts)
-    in_hole = np.count_nonzero(base > 0.0)
+    pts = np.column_stack([r * np.cos(angle), r * np.sin(angle)])
+
+    def values(points: FloatArray) -> FloatArray:
+        v = np.asarray(profile(points), dtype=float)
+        return np.where(np.isfinite(v), v, -1.0)
+
+    base = values(pts)
+    covered = np.count_nonzero(base != 0.0)
 
     def symmetric_under(turn: float) -> bool:
-        rotated = hole.depth_at(shapes.rotate(pts, turn))
+        rotated = values(shapes.rotate(pts, turn))
         changed = np.count_nonzero(np.abs(rotated - base) > 1e-9)
-        return bool(changed <= SYMMETRY_MISMATCH * in_hole)
+        return bool(changed <= SYMMETRY_MISMATCH * covered)
 
     # Irrational-looking turns: only a round profile survives all three.
     if all(symmetric_under(t) for t in (0.5123, 1.7311, 2.9017)):
@@ -376,6 +438,7 @@ class Scene:
         holes: Placed holes; ``holes[k].index == k``.
         clutter: Low objects on the table.
         seed: Seed the placement was drawn from.
+        plugs: Pegs defined apart from the holes (the scene file's ``pegs``).
     """
 
     name: str
@@ -384,6 +447,52 @@ class Scene:
     holes: tuple[PlacedHole, ...]
     clutter: tuple[ClutterItem, ...] = ()
     seed: int = 0
+    plugs: tuple[PegSpec, ...] = ()
+
+    @cached_property
+    def pegs(self) -> tuple[PegSpec, ...]:
+        """Every peg that can be held: the plugs, then the negative of each hole no plug
+        mates, which mates every hole of its shape."""
+        mated = {name for plug in self.plugs for name in plug.mates}
+        negatives = []
+        for hole in self.holes:
+            if hole.name in mated:
+                continue
+            twins = tuple(h.name for h in self.holes if h.spec.same_shape(hole.spec))
+            negatives.append(replace(peg_for(hole.spec), mates=twins))
+        return (*self.plugs, *negatives)
+
+    def peg(self, name: str) -> PegSpec:
+        """The peg called ``name``, or the plug that mates the hole called ``name``.
+
+        Args:
+            name: Peg name, or the name of a hole mated by exactly one plug.
+
+        Returns:
+            The peg.
+
+        Raises:
+            InputError: If there is no such peg.
+        """
+        for peg in self.pegs:
+            if peg.name == name:
+                return peg
+        mating = [p for p in self.plugs if name in p.mates]
+        if len(mating) == 1:
+            return mating[0]
+        names = ", ".join(p.name for p in self.pegs)
+        raise InputError(f"scene {self.name!r} has no peg {name!r} (pegs: {names})")
+
+    def mating_holes(self, peg: PegSpec) -> tuple[PlacedHole, ...]:
+        """The holes a peg seats in.
+
+        Args:
+            peg: A peg of this scene.
+
+        Returns:
+            The holes named in ``peg.mates``, in scene order (empty for a decoy).
+        """
+        return tuple(h for h in self.holes if h.name in peg.mates)
 
     @cached_property
     def _hole_boxes(self) -> FloatArray:

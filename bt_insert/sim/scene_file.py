@@ -5,17 +5,35 @@ Scene file keys (unknown keys are errors; lengths in mm, angles in degrees)::
     name, description, table_z_mm
     plate: {size_mm: [w, h], top_z_mm, placement: {xy_mm, yaw_deg,
             randomize: {x_mm: [lo, hi], y_mm: [lo, hi], yaw_deg: [lo, hi]}}}
-    defaults: {clearance_mm, chamfer_mm}
+    defaults: {clearance_mm, chamfer_mm, seating_force_n, seating_travel_mm}
     holes: - {name, at: [x, y] (plate frame), yaw_deg, depth_mm, outline: SHAPE,
-              clearance_mm, chamfer_mm,
-              features: - {name, kind: solid | slot, depth_mm, outline: SHAPE}}
+              clearance_mm, chamfer_mm, seating_force_n, seating_travel_mm,
+              features: - {name, kind: solid | slot | opening, depth_mm, outline: SHAPE}}
+    pegs: - {name, description, mates: [hole names], outline: SHAPE, mating_length_mm,
+             length_mm, housing: {outline: SHAPE, setback_mm},
+             features: - {name, kind: recess, outline: SHAPE, depth_mm}
+                       - {name, kind: tab, outline: SHAPE, setback_mm}
+                       - {name, kind: protrusion, outline: SHAPE, length_mm}}
     clutter: - {name, outline: SHAPE, at: [x, y] (world), yaw_deg, height_mm}
 
     SHAPE = one of {rect: [w, h]}, {stadium: [w, h]}, {circle: diameter},
             {polygon: [[x, y], ...]}, {regular: {sides, circumradius, phase_deg}},
             {star: {points, outer, inner, phase_deg}}, plus optional rotate_deg and at.
 
-Outlines are re-centred on the outline's area centroid (features move with it).
+Hole outlines are re-centred on the outline's area centroid (features move with it).
+
+A peg (a plug) is defined apart from the holes, in the coordinates of the first hole it
+mates (its outline as given there, moved with that hole's re-centring); a decoy, which
+mates nothing, is centred on its body. ``outline`` is the body: the mating part's
+cross-section (a shell). A recess is cut ``depth_mm`` up into the body from its face; a
+protrusion (pin, blade, tongue) stands ``length_mm`` out in front of it, and the body face
+lies behind the longest one; a tab lies outside the body, its face ``setback_mm`` behind
+the tip. The housing (overmould) surrounds the mating part with its face
+``setback_mm`` behind the tip (the mating length by default). ``mating_length_mm`` is how
+deep the plug's tip goes when seated; the loader checks that it seats that deep in every
+hole it mates. Every hole no peg mates gets its negative, named after it. The hole's
+``seating_force_n`` is what it takes to push a mating peg through the last
+``seating_travel_mm`` (spring contacts, detents).
 """
 
 from __future__ import annotations
@@ -24,6 +42,7 @@ import hashlib
 import math
 import threading
 from collections import OrderedDict
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -36,7 +55,16 @@ from bt_insert.errors import InputError
 from bt_insert.geometry import FloatArray
 from bt_insert.inputs import MAX_SCENE_BYTES, load_yaml
 from bt_insert.sim import shapes
-from bt_insert.sim.scene import ClutterItem, FeatureSpec, HoleSpec, PlacedHole, Plate, Scene
+from bt_insert.sim.peg import PegFeature, PegSpec, peg_for, seated_depth_in
+from bt_insert.sim.scene import (
+    ClutterItem,
+    FeatureSpec,
+    HoleSpec,
+    PlacedHole,
+    Plate,
+    Scene,
+    profile_period,
+)
 
 SCENES_DIR = Path(__file__).parent / "scenes"
 _SCENES: OrderedDict[tuple[str, bytes, int, bool], Scene] = OrderedDict()
@@ -45,6 +73,10 @@ _SCENES_KEPT = 16
 _SCENES_LOCK = threading.Lock()
 HOLE_EDGE_MARGIN_MM = 2.0
 """Least plate material between a hole and the plate edge."""
+SEATED_DEPTH_TOLERANCE_MM = 0.05
+"""A plug must seat within this of its ``mating_length_mm`` in every hole it mates."""
+PLAY_PROBE_MM = 0.03
+"""A plug must still seat when moved this far along either axis: it needs some play."""
 MAX_POLYGON_VERTICES = 1024
 """Most vertices of one outline: the simple-polygon check is quadratic in them."""
 MAX_HOLE_EXTENT_MM = 100.0
@@ -123,7 +155,7 @@ class _ShapeFile(_Strict):
 
 class _FeatureFile(_Strict):
     name: str
-    kind: Literal["solid", "slot"]
+    kind: Literal["solid", "slot", "opening"]
     depth_mm: Depth
     outline: _ShapeFile
 
@@ -137,6 +169,43 @@ class _HoleFile(_Strict):
     features: list[_FeatureFile] = Field(default=[], max_length=16)
     clearance_mm: float | None = Field(None, ge=0.1, le=0.3)
     chamfer_mm: float | None = Field(None, ge=0.0, le=2.0)
+    seating_force_n: float | None = Field(None, ge=0.0, le=200.0)
+    seating_travel_mm: Depth | None = None
+
+
+class _PegFeatureFile(_Strict):
+    name: str
+    kind: Literal["recess", "tab", "protrusion"]
+    outline: _ShapeFile
+    depth_mm: Depth | None = Field(None, description="recess: cut up into the body")
+    setback_mm: float | None = Field(None, ge=0.0, le=200.0, description="tab: face behind the tip")
+    length_mm: Depth | None = Field(None, description="protrusion: out of the face")
+
+    @model_validator(mode="after")
+    def _size_of_kind(self) -> _PegFeatureFile:
+        needed = {"recess": "depth_mm", "tab": "setback_mm", "protrusion": "length_mm"}[self.kind]
+        given = [k for k in ("depth_mm", "setback_mm", "length_mm") if getattr(self, k) is not None]
+        if given != [needed]:
+            raise ValueError(f"a {self.kind} takes {needed} (and only it), got {given or 'none'}")
+        return self
+
+
+class _HousingFile(_Strict):
+    outline: _ShapeFile
+    setback_mm: Depth | None = Field(None, description="face behind the tip")
+
+
+class _PegFile(_Strict):
+    name: str
+    description: str = ""
+    mates: list[str] = Field(
+        max_length=64, description="holes the plug seats in; empty for a decoy"
+    )
+    outline: _ShapeFile
+    mating_length_mm: Depth
+    length_mm: Depth = 25.0
+    housing: _HousingFile | None = None
+    features: list[_PegFeatureFile] = Field(default=[], max_length=16)
 
 
 class _RandomizeFile(_Strict):
@@ -168,6 +237,8 @@ class _PlateFile(_Strict):
 class _DefaultsFile(_Strict):
     clearance_mm: float = Field(default=0.2, ge=0.1, le=0.3)
     chamfer_mm: float = Field(default=0.35, ge=0.0, le=2.0)
+    seating_force_n: float = Field(default=0.0, ge=0.0, le=200.0)
+    seating_travel_mm: Depth = 1.5
 
 
 class _ClutterFile(_Strict):
@@ -185,6 +256,7 @@ class _SceneFile(_Strict):
     plate: _PlateFile
     defaults: _DefaultsFile = Field(default_factory=_DefaultsFile)
     holes: list[_HoleFile] = Field(min_length=1, max_length=64)
+    pegs: list[_PegFile] = Field(default=[], max_length=64)
     clutter: list[_ClutterFile] = Field(default=[], max_length=64)
 
 
@@ -294,7 +366,10 @@ def _polygon(shape: _ShapeFile, where: str) -> FloatArray:
     return shapes.ensure_ccw(poly)
 
 
-def _build_hole(spec: _HoleFile, defaults: _DefaultsFile, where: str) -> HoleSpec:
+def _build_hole(
+    spec: _HoleFile, defaults: _DefaultsFile, where: str
+) -> tuple[HoleSpec, FloatArray]:
+    """The hole's shape and the offset its file outline was re-centred by."""
     outline = _polygon(spec.outline, f"{where}.outline")
     extent = float(np.max(np.ptp(outline, axis=0)))
     if extent > MAX_HOLE_EXTENT_MM:
@@ -306,7 +381,13 @@ def _build_hole(spec: _HoleFile, defaults: _DefaultsFile, where: str) -> HoleSpe
     for j, f in enumerate(spec.features):
         fwhere = f"{where}.features.{j}"
         poly = _polygon(f.outline, f"{fwhere}.outline")
-        if f.kind == "solid":
+        if f.kind == "opening":
+            if shapes.polygons_intersect(poly, outline):
+                raise InputError(
+                    f"{fwhere}.outline: opening {f.name!r} overlaps its hole outline "
+                    "(a cavity that touches it is a slot)"
+                )
+        elif f.kind == "solid":
             if not shapes.polygon_inside(poly, outline):
                 raise InputError(
                     f"{fwhere}.outline: solid feature {f.name!r} is not inside its hole outline"
@@ -319,6 +400,15 @@ def _build_hole(spec: _HoleFile, defaults: _DefaultsFile, where: str) -> HoleSpe
         elif not shapes.polygons_intersect(poly, outline):
             raise InputError(f"{fwhere}.outline: slot {f.name!r} does not touch its hole outline")
         features.append(FeatureSpec(f.name, f.kind, poly - offset, float(f.depth_mm)))
+    travel = (
+        spec.seating_travel_mm
+        if spec.seating_travel_mm is not None
+        else min(defaults.seating_travel_mm, 0.5 * spec.depth_mm)
+    )
+    if travel > spec.depth_mm:
+        raise InputError(
+            f"{where}.seating_travel_mm: {travel} mm is deeper than the hole ({spec.depth_mm} mm)"
+        )
     hole = HoleSpec(
         name=spec.name,
         outline_mm=outline - offset,
@@ -326,14 +416,75 @@ def _build_hole(spec: _HoleFile, defaults: _DefaultsFile, where: str) -> HoleSpe
         features=tuple(features),
         clearance_mm=spec.clearance_mm if spec.clearance_mm is not None else defaults.clearance_mm,
         chamfer_mm=spec.chamfer_mm if spec.chamfer_mm is not None else defaults.chamfer_mm,
+        seating_force_n=float(
+            spec.seating_force_n if spec.seating_force_n is not None else defaults.seating_force_n
+        ),
+        seating_travel_mm=float(travel),
     )
-    from bt_insert.sim.peg import peg_for
-
     try:
         peg_for(hole)
     except ValueError as error:
         raise InputError(f"{where}.clearance_mm: no mating peg: {error}") from None
-    return hole
+    return hole, offset
+
+
+def _build_peg(
+    spec: _PegFile, holes: dict[str, tuple[HoleSpec, FloatArray]], where: str
+) -> PegSpec:
+    """Builds a plug in the frame of its first mate and checks that it seats in every mate.
+
+    ``holes`` maps a hole name to its shape and the re-centring offset of its file outline.
+    """
+    for j, name in enumerate(spec.mates):
+        if name not in holes:
+            raise InputError(f"{where}.mates.{j}: no hole {name!r} (holes: {', '.join(holes)})")
+    body = _polygon(spec.outline, f"{where}.outline")
+    offset = holes[spec.mates[0]][1] if spec.mates else shapes.centroid(body)
+    longest = max([f.length_mm for f in spec.features if f.length_mm is not None], default=0.0)
+    recesses, tabs, protrusions = [], [], []
+    for j, f in enumerate(spec.features):
+        poly = _polygon(f.outline, f"{where}.features.{j}.outline") - offset
+        if f.depth_mm is not None:
+            recesses.append(PegFeature(f.name, poly, longest + f.depth_mm))
+        elif f.setback_mm is not None:
+            tabs.append(PegFeature(f.name, poly, float(f.setback_mm)))
+        elif f.length_mm is not None:
+            protrusions.append(PegFeature(f.name, poly, longest - f.length_mm))
+    housing = None
+    if spec.housing is not None:
+        setback = spec.housing.setback_mm or spec.mating_length_mm
+        outline = _polygon(spec.housing.outline, f"{where}.housing.outline") - offset
+        housing = PegFeature("housing", outline, float(setback))
+    try:
+        peg = PegSpec(
+            name=spec.name,
+            outline_mm=body - offset,
+            recesses=tuple(recesses),
+            tabs=tuple(tabs),
+            protrusions=tuple(protrusions),
+            housing=housing,
+            face_mm=float(longest),
+            length_mm=float(spec.length_mm),
+            mates=tuple(spec.mates),
+            seated_depth_mm=float(spec.mating_length_mm),
+            description=spec.description,
+        )
+    except ValueError as error:
+        raise InputError(f"{where}.length_mm: {error}") from None
+    peg = replace(peg, symmetry=profile_period(peg.profile, peg.radius))
+    p = PLAY_PROBE_MM
+    shifts = ((0.0, 0.0), (p, 0.0), (-p, 0.0), (0.0, p), (0.0, -p))
+    for name in spec.mates:
+        for shift in shifts:
+            depth = seated_depth_in(peg, holes[name][0], shift)
+            if abs(depth - spec.mating_length_mm) > SEATED_DEPTH_TOLERANCE_MM:
+                moved = f" moved by ({shift[0]:+.2f}, {shift[1]:+.2f}) mm" if any(shift) else ""
+                raise InputError(
+                    f"{where}.mating_length_mm: plug {spec.name!r}{moved} seats {depth:.2f} mm "
+                    f"deep in hole {name!r}, not {spec.mating_length_mm} mm (it collides with "
+                    "the hole, has no play, or the length is wrong)"
+                )
+    return peg
 
 
 def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> Scene:
@@ -359,6 +510,7 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
     )
 
     names: dict[str, int] = {}
+    shapes_by_name: dict[str, tuple[HoleSpec, FloatArray]] = {}
     placed: list[PlacedHole] = []
     footprints: list[list[FloatArray]] = []
     half = np.array(plate.size_mm) / 2.0 - HOLE_EDGE_MARGIN_MM
@@ -369,7 +521,8 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
                 f"{where}.name: duplicate hole name {h.name!r} (also holes.{names[h.name]})"
             )
         names[h.name] = i
-        hole = _build_hole(h, spec.defaults, where)
+        hole, offset = _build_hole(h, spec.defaults, where)
+        shapes_by_name[h.name] = (hole, offset)
         yaw = math.radians(h.yaw_deg)
         in_plate = [shapes.rotate(c, yaw) + np.asarray(h.at) for c in hole.cavities]
         pts = np.vstack(in_plate)
@@ -387,6 +540,15 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
         T_plate_hole = geometry.make_transform(geometry.rot_z(yaw), [h.at[0], h.at[1], 0.0])
         placed.append(PlacedHole(i, hole, T_world_plate @ T_plate_hole))
 
+    plugs: list[PegSpec] = []
+    for i, p in enumerate(spec.pegs):
+        where = f"{source}: pegs.{i}"
+        if p.name in (q.name for q in plugs):
+            raise InputError(f"{where}.name: duplicate peg name {p.name!r}")
+        if p.name in names and p.name not in p.mates:
+            raise InputError(f"{where}.name: peg {p.name!r} is named after a hole it does not mate")
+        plugs.append(_build_peg(p, shapes_by_name, where))
+
     clutter = []
     for i, c in enumerate(spec.clutter):
         where = f"{source}: clutter.{i}"
@@ -395,4 +557,12 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
         poly = _polygon(c.outline, f"{where}.outline")
         world = shapes.rotate(poly, math.radians(c.yaw_deg)) + np.asarray(c.at)
         clutter.append(ClutterItem(c.name, world, spec.table_z_mm + float(c.height_mm)))
-    return Scene(spec.name, float(spec.table_z_mm), plate, tuple(placed), tuple(clutter), seed)
+    return Scene(
+        spec.name,
+        float(spec.table_z_mm),
+        plate,
+        tuple(placed),
+        tuple(clutter),
+        seed,
+        plugs=tuple(plugs),
+    )

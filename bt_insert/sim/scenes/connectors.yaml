@@ -26,8 +26,14 @@ holes:
   - name: hdmi
     at: [-90.0, 45.0]
     depth_mm: 8.0
-    # HDMI type A: 14 wide for the top 3 mm, tapering to 10 at the bottom.
+    # HDMI type A: 14 wide for the top 3 mm, tapering to 10 at the bottom, with its
+    # contact tongue in the middle, 1.2 mm behind the face.
     outline: {polygon: [[-5.0, 0.0], [5.0, 0.0], [7.0, 1.55], [7.0, 4.55], [-7.0, 4.55], [-7.0, 1.55]]}
+    features:
+      - name: tongue
+        kind: solid
+        depth_mm: 1.2
+        outline: {rect: [10.0, 1.0], at: [0.0, 2.6]}
   - name: mini-hdmi
     at: [-45.0, 45.0]
     depth_mm: 7.0
@@ -195,3 +201,88 @@ holes:
         kind: solid
         depth_mm: 3.0
         outline: {rect: [2.0, 4.0], at: [0.0, 3.0]}
+pegs:
+  # Real plugs for six of the receptacles, in their frames (bt_insert/sim/scene_file.py);
+  # every other receptacle gets its negative. A plug shows its mating front to the peg
+  # camera: shells round inserts, slots where the receptacle has a tongue, a latch lever,
+  # a barrel's bore, the socket holes of a mains connector.
+  - name: hdmi
+    description: HDMI type A plug, a 13.9 x 4.45 shell round the insert
+    mates: [hdmi]
+    outline: {polygon: [[-4.983, 0.05], [4.983, 0.05], [6.95, 1.575], [6.95, 4.5], [-6.95, 4.5], [-6.95, 1.575]]}
+    mating_length_mm: 8.0
+    housing: {outline: {rect: [21.0, 11.0], at: [0.0, 2.3]}}
+    features:
+      - name: insert
+        kind: recess
+        depth_mm: 0.5
+        outline: {polygon: [[-4.88, 0.35], [4.88, 0.35], [6.65, 1.722], [6.65, 4.2], [-6.65, 4.2], [-6.65, 1.722]]}
+      - name: tongue-slot
+        kind: recess
+        depth_mm: 7.5
+        outline: {rect: [10.4, 1.4], at: [0.0, 2.6]}
+  - name: usb-a
+    description: USB 2.0 type A plug, a 12 x 4.5 shell with its contact plate on one side
+    mates: [usb-a]
+    outline: {rect: [12.0, 4.5], at: [0.0, 0.3]}
+    mating_length_mm: 10.0
+    housing: {outline: {rect: [16.0, 8.0], at: [0.0, 0.3]}}
+    features:
+      - name: contact-plate
+        kind: recess
+        depth_mm: 0.3
+        outline: {rect: [11.4, 1.6], at: [0.0, -0.85]}
+      - name: tongue-cavity
+        kind: recess
+        depth_mm: 9.5
+        outline: {rect: [11.4, 2.3], at: [0.0, 1.1]}
+  - name: usb-c
+    description: USB type C plug, a 8.25 x 2.45 shell with the slot that takes the tongue
+    mates: [usb-c]
+    outline: {stadium: [8.25, 2.45]}
+    mating_length_mm: 6.5
+    housing: {outline: {rect: [12.4, 6.5]}}
+    features:
+      - name: insert
+        kind: recess
+        depth_mm: 0.4
+        outline: {stadium: [7.65, 1.85]}
+      - name: tongue-slot
+        kind: recess
+        depth_mm: 6.0
+        outline: {rect: [6.9, 1.0]}
+  - name: rj45
+    description: RJ45 (8P8C) plug with its latch lever on one face
+    mates: [rj45]
+    outline: {rect: [11.6, 6.4]}
+    mating_length_mm: 14.0
+    features:
+      - name: latch
+        kind: tab
+        setback_mm: 2.0
+        outline: {rect: [3.6, 1.25], at: [0.0, 3.825]}
+      - name: contacts
+        kind: recess
+        depth_mm: 0.5
+        outline: {rect: [8.0, 0.8], at: [0.0, -2.6]}
+  - name: dc-5.5-2.1
+    description: DC plug, a 5.5 mm barrel with a 2.1 mm bore
+    mates: [dc-5.5-2.1]
+    outline: {circle: 5.5}
+    mating_length_mm: 9.0
+    housing: {outline: {circle: 9.0}}
+    features:
+      - name: bore
+        kind: recess
+        depth_mm: 9.5
+        outline: {circle: 2.1}
+  - name: iec-c13
+    description: IEC 60320 C13 connector, its body with three socket holes for the blades
+    mates: [iec-c14]
+    outline: {polygon: [[-11.75, -7.5], [11.75, -7.5], [11.75, 3.646], [7.896, 7.5], [-7.896, 7.5], [-11.75, 3.646]]}
+    mating_length_mm: 14.0
+    housing: {outline: {rect: [28.0, 20.0]}}
+    features:
+      - {name: live, kind: recess, depth_mm: 12.0, outline: {rect: [2.6, 4.6], at: [-7.0, -1.5]}}
+      - {name: neutral, kind: recess, depth_mm: 12.0, outline: {rect: [2.6, 4.6], at: [7.0, -1.5]}}
+      - {name: earth, kind: recess, depth_mm: 12.0, outline: {rect: [2.6, 4.6], at: [0.0, 3.0]}}
