@@ -82,6 +82,12 @@ KEYS: dict[str, KeySpec] = {
             "Every insertion attempt in order, the last one current; Approach begins one, "
             "the later steps report into it",
         ),
+        KeySpec(
+            "plate_heights",
+            "dict[int, float]",
+            ("TouchPlate",),
+            "Per candidate index: the plate height the peg touched beside the hole",
+        ),
         KeySpec("contact_height_mm", "float", ("Contact",), "Tool height where contact was made"),
         KeySpec("inserted", "bool", ("VerifyInserted",), "True once the peg is verified inserted"),
         KeySpec("safety_fault", "str", ("ForceGuard",), "Why the force guard halted motion"),

@@ -192,7 +192,17 @@ class SpiralConfig(Section):
     """Archimedean spiral search."""
 
     max_radius_mm: float = Field(5.0, gt=0, le=50)
-    turns: float = Field(10.0, gt=0, le=100)
+    turns: float = Field(
+        17.0,
+        gt=0,
+        le=200,
+        description=(
+            "Turns out to max_radius_mm. The pitch (max_radius_mm / turns, 0.29 mm) must stay"
+            " below twice the capture range of the tightest plug at contact_force_n: an"
+            " HDMI or USB-C plug has 0.05 mm of play, and 1 N on a 45 degree lead-in pushes"
+            " the wrist (5 N/mm) only 0.1 mm further"
+        ),
+    )
     tangential_speed_mm_s: float = Field(4.0, gt=0, le=100)
     pause_drop_mm: float = Field(
         0.2,
@@ -209,6 +219,16 @@ class SpiralConfig(Section):
             " free laterally, and fails when the lateral force shows it caught"
         ),
     )
+    catch_force_n: float = Field(
+        1.0,
+        gt=0,
+        le=100,
+        description=(
+            "Lateral force while moving that shows a wall holding the peg (sliding on the"
+            " plate takes only its friction, about 0.3 N at 1 N): the spiral pauses so the"
+            " peg can sink, and arms this again once the force has fallen below it"
+        ),
+    )
     jam_force_n: float = Field(
         3.0,
         gt=0,
@@ -218,6 +238,15 @@ class SpiralConfig(Section):
             " instead of moving on, a moving one fails instead of dragging it"
         ),
     )
+
+    @model_validator(mode="after")
+    def _catch_below_jam(self) -> SpiralConfig:
+        if self.catch_force_n >= self.jam_force_n:
+            raise ValueError(
+                f"catch_force_n ({self.catch_force_n}) must be below jam_force_n "
+                f"({self.jam_force_n}): a caught peg is given its pause before the spiral fails"
+            )
+        return self
 
 
 class SeatConfig(Section):
@@ -310,6 +339,41 @@ class WiggleConfig(Section):
     )
 
 
+class TouchConfig(Section):
+    """Touching the plate beside a hole to measure its height before the attempts there.
+
+    Perception's plate height carries the depth camera's and the hand-eye calibration's
+    errors (several mm); every depth the executive judges (entered, seated) is measured
+    from the plate, so the peg first touches the plate beside the hole.
+    """
+
+    enabled: bool = Field(True, description="Touch the plate beside each hole tried")
+    offset_mm: float = Field(
+        12.0,
+        gt=0,
+        le=200,
+        description=(
+            "Distance from the hole's edge to the touch point, clear of every detected"
+            " hole by as much: more than half the held plug's width with its housing"
+        ),
+    )
+    clearance_mm: float = Field(
+        10.0,
+        gt=0,
+        le=200,
+        description="Height above perception's plate height the touch starts from",
+    )
+    tolerance_mm: float = Field(
+        8.0,
+        gt=0,
+        le=200,
+        description=(
+            "A touch farther than this from perception's plate height is not the plate"
+            " (clutter, an opening): the attempts keep perception's height"
+        ),
+    )
+
+
 class InsertionConfig(Section):
     """The insertion attempt and its retries."""
 
@@ -356,6 +420,7 @@ class InsertionConfig(Section):
     retract_height_mm: float = Field(
         40.0, gt=0, le=500, description="Retract to this height above the hole"
     )
+    touch: TouchConfig = TouchConfig()
     spiral: SpiralConfig = SpiralConfig()
     seat: SeatConfig = SeatConfig()
     wiggle: WiggleConfig = WiggleConfig()

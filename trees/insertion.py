@@ -9,12 +9,16 @@
         └── Try Holes (Selector, memory)             up to N_ID holes, best first
             └── Hole K (Sequence, memory)
                 ├── Estimate Yaw K
+                ├── Plate Height K (Selector, memory)  when insertion.touch.enabled
+                │   ├── Touch K (Sequence, memory): Retract, Move Beside K, Touch Plate K
+                │   └── Perceived Height K             (the touch failed: perception's height)
                 └── Try Yaws K (Selector, memory)    up to N_SE2 yaws, best first
                     └── Attempt K J (Sequence, memory):
                         Retract, Approach K J, Contact, Spiral, Seat, Verify Inserted
 
 Selectors keep memory so a hypothesis that failed is never re-run; every attempt starts
-with a retract to the safe height, so the next hypothesis begins clear of the plate.
+with a retract to the safe height, so the next hypothesis begins clear of the plate. The
+touch beside a hole measures the plate height its attempts judge depths from.
 """
 
 from __future__ import annotations
@@ -24,9 +28,11 @@ import py_trees
 from bt_insert.behaviours.insertion import (
     Approach,
     Contact,
+    MoveBeside,
     Retract,
     Seat,
     Spiral,
+    TouchPlate,
     VerifyInserted,
 )
 from bt_insert.behaviours.matching import EstimateYaw, RankHoles
@@ -76,6 +82,28 @@ def create_attempt(hole_rank: int, yaw_rank: int) -> py_trees.composites.Sequenc
     )
 
 
+def create_plate_height(hole_rank: int) -> py_trees.composites.Selector:
+    """Touches the plate beside a hole; when that fails its attempts use perception's height.
+
+    Args:
+        hole_rank: Rank of the hole (0 = best).
+
+    Returns:
+        The selector: the touch, else a success.
+    """
+    k = hole_rank + 1
+    touch = py_trees.composites.Sequence(
+        f"Touch {k}",
+        memory=True,
+        children=[Retract(f"Retract Beside {k}"), MoveBeside(hole_rank), TouchPlate(hole_rank)],
+    )
+    return py_trees.composites.Selector(
+        f"Plate Height {k}",
+        memory=True,
+        children=[touch, py_trees.behaviours.Success(f"Perceived Height {k}")],
+    )
+
+
 def guarded(name: str, work: py_trees.behaviour.Behaviour) -> py_trees.composites.Parallel:
     """Runs ``work`` beside a force guard: succeeds with it, fails when either fails.
 
@@ -111,9 +139,12 @@ def create_root(config: Config | None = None) -> py_trees.behaviour.Behaviour:
             memory=True,
             children=[create_attempt(hole_rank, yaw_rank) for yaw_rank in range(insertion.n_se2)],
         )
+        height = [create_plate_height(hole_rank)] if insertion.touch.enabled else []
         holes.append(
             py_trees.composites.Sequence(
-                f"Hole {hole_rank + 1}", memory=True, children=[EstimateYaw(hole_rank), yaws]
+                f"Hole {hole_rank + 1}",
+                memory=True,
+                children=[EstimateYaw(hole_rank), *height, yaws],
             )
         )
     work = py_trees.composites.Sequence(

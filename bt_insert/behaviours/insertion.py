@@ -37,6 +37,7 @@ from bt_insert.motion.primitives import (
 )
 from bt_insert.motion.primitives import Retract as RetractPrimitive
 from bt_insert.perception.in_hand import corrected_tool_target
+from bt_insert.perception.touch import touch_point
 
 
 def nearest_equivalent_yaw(target: float, current: float) -> float:
@@ -122,6 +123,105 @@ class Retract(MotionBehaviour):
         return RetractPrimitive(target_z, config, absolute=True)
 
 
+def _ranked_candidate_index(board: blackboard.SchemaClient, hole_rank: int) -> int:
+    ranking = board.hole_ranking
+    if hole_rank >= len(ranking):
+        raise InputError(f"no hole of rank {hole_rank + 1}: only {len(ranking)} ranked")
+    return int(ranking[hole_rank])
+
+
+class MoveBeside(MotionBehaviour):
+    """Moves the peg above a point of the plate beside a hole, to touch it there.
+
+    The point is ``insertion.touch.offset_mm`` off the hole's edge and as clear of every
+    detected hole (:func:`~bt_insert.perception.touch.touch_point`); the peg stops
+    ``touch.clearance_mm`` above perception's plate height. Fails, and the attempts keep
+    perception's height, when every side of the hole is crowded.
+
+    Args:
+        hole_rank: Rank of the hole (0 = best).
+        name: Behaviour name.
+    """
+
+    def __init__(self, hole_rank: int, name: str | None = None) -> None:
+        super().__init__(name or f"Move Beside {hole_rank + 1}")
+        self.hole_rank = hole_rank
+        self.board = blackboard.attach(self, read=("hole_ranking", "candidates"))
+
+    def make_primitive(self) -> Primitive:
+        """A MoveTo above the touch point, keeping the tool's yaw."""
+        touch = self.context.config.insertion.touch
+        index = _ranked_candidate_index(self.board, self.hole_rank)
+        candidates = self.board.candidates
+        point = touch_point(candidates, index, touch.offset_mm)
+        if point is None:
+            raise InputError(
+                f"no spot of the plate {touch.offset_mm:.1f} mm clear of the detected holes "
+                f"beside hole {index}: its attempts use perception's plate height"
+            )
+        z = float(candidates[index].centroid_world[2]) + touch.clearance_mm
+        yaw = tool_yaw(self.context.cell.robot.read_pose())
+        self.feedback_message = f"beside hole {index} at ({point[0]:.1f}, {point[1]:.1f}) mm"
+        return MoveTo(tool_down_pose(*point, z, yaw), self.context.config)
+
+
+class TouchPlate(MotionBehaviour):
+    """Lowers the peg onto the plate beside a hole and records the height it touched.
+
+    The descent looks ``touch.clearance_mm + touch.tolerance_mm`` deep. A touch farther
+    than ``touch.tolerance_mm`` from perception's plate height is not the plate (clutter,
+    an opening) and fails; so does no touch at all (the point is off the plate). Either
+    way the attempts at the hole keep perception's height. Writes ``plate_heights``.
+
+    Args:
+        hole_rank: Rank of the hole (0 = best).
+        name: Behaviour name.
+    """
+
+    def __init__(self, hole_rank: int, name: str | None = None) -> None:
+        super().__init__(name or f"Touch Plate {hole_rank + 1}")
+        self.hole_rank = hole_rank
+        self.board = blackboard.attach(
+            self, read=("hole_ranking", "candidates", "plate_heights"), write=("plate_heights",)
+        )
+
+    def make_primitive(self) -> Primitive:
+        """A GuardedDescend without an expected surface: only a touch ends it."""
+        touch = self.context.config.insertion.touch
+        return GuardedDescend(
+            self.context.config,
+            name="TouchPlate",
+            search_depth_mm=touch.clearance_mm + touch.tolerance_mm,
+        )
+
+    def progress(self, handle: MotionHandle) -> str:
+        """Feedback while descending."""
+        return f"descending, peak {handle.metrics.peak_force_n:.2f} N"
+
+    def on_success(self, handle: MotionHandle) -> Status:
+        """Records the touched height, or fails when it is too far from perception's."""
+        height = handle.metrics.contact_height_mm
+        if height is None:
+            raise RuntimeError(f"{handle.name} succeeded without a contact height")
+        index = _ranked_candidate_index(self.board, self.hole_rank)
+        perceived = float(self.board.candidates[index].centroid_world[2])
+        tolerance = self.context.config.insertion.touch.tolerance_mm
+        if abs(height - perceived) > tolerance:
+            self.feedback_message = (
+                f"touched at z {height:.2f} mm, {height - perceived:+.2f} mm from perception's "
+                f"plate height (insertion.touch.tolerance_mm {tolerance:.1f}): not the plate"
+            )
+            return Status.FAILURE
+        heights = dict(self.board.plate_heights) if self.board.exists("plate_heights") else {}
+        heights[index] = float(height)
+        self.board.plate_heights = heights
+        self.feedback_message = (
+            f"plate at z {height:.2f} mm beside hole {index}, "
+            f"{height - perceived:+.2f} mm from perception's height"
+        )
+        return Status.SUCCESS
+
+
 @dataclass(frozen=True)
 class _ApproachTarget:
     hole_index: int
@@ -153,7 +253,8 @@ class Approach(AttemptStep):
         self.hole_rank = hole_rank
         self.yaw_rank = yaw_rank
         self.board = blackboard.attach(
-            self, read=("yaw_hypotheses", "hole_ranking", "candidates", "in_hand")
+            self,
+            read=("yaw_hypotheses", "hole_ranking", "candidates", "in_hand", "plate_heights"),
         )
         self._target: _ApproachTarget | None = None
 
@@ -201,11 +302,10 @@ class Approach(AttemptStep):
             raise InputError(
                 f"no yaw hypothesis {self.yaw_rank + 1} for hole rank {self.hole_rank + 1}"
             )
-        ranking = self.board.hole_ranking
-        if self.hole_rank >= len(ranking):
-            raise InputError(f"no hole of rank {self.hole_rank + 1}: only {len(ranking)} ranked")
-        index = int(ranking[self.hole_rank])
+        index = _ranked_candidate_index(self.board, self.hole_rank)
         x, y, z = (float(v) for v in self.board.candidates[index].centroid_world)
+        touched = self.board.plate_heights if self.board.exists("plate_heights") else {}
+        z = float(touched.get(index, z))
         estimate = self.board.in_hand if self.board.exists("in_hand") else None
         peg_yaw = hypotheses[self.yaw_rank].world_yaw
         tool_x, tool_y, yaw = corrected_tool_target((x, y), peg_yaw, estimate)

@@ -407,9 +407,12 @@ class GuardedDescend(Primitive):
         name: Name shown in handles.
         expected_surface_z_mm: World z of the surface around the hole (the hole
             candidate's height), if known.
+        search_depth_mm: How far below the start contact must come;
+            ``insertion.contact_search_depth_mm`` when None.
 
     Raises:
-        InputError: If ``expected_surface_z_mm`` is not finite.
+        InputError: If ``expected_surface_z_mm`` is not finite or ``search_depth_mm`` is not
+            positive.
     """
 
     def __init__(
@@ -417,14 +420,20 @@ class GuardedDescend(Primitive):
         config: Config,
         name: str = "GuardedDescend",
         expected_surface_z_mm: float | None = None,
+        search_depth_mm: float | None = None,
     ) -> None:
         super().__init__(config, name)
         if expected_surface_z_mm is not None and not math.isfinite(expected_surface_z_mm):
             raise InputError(
                 f"{name}: expected_surface_z_mm must be finite, got {expected_surface_z_mm}"
             )
-        self._expected_surface = expected_surface_z_mm
         insertion = config.insertion
+        if search_depth_mm is None:
+            search_depth_mm = insertion.contact_search_depth_mm
+        if not (math.isfinite(search_depth_mm) and search_depth_mm > 0.0):
+            raise InputError(f"{name}: search_depth_mm must be > 0, got {search_depth_mm}")
+        self._search_depth = float(search_depth_mm)
+        self._expected_surface = expected_surface_z_mm
         self._approach_law = AdmittanceLaw(
             insertion.contact_force_n,
             insertion.contact_force_n / insertion.approach_speed_mm_s,
@@ -446,10 +455,10 @@ class GuardedDescend(Primitive):
             start: Commanded state at the start.
 
         Returns:
-            (1, 3) position ``contact_search_depth_mm`` below the start.
+            (1, 3) position the search depth below the start.
         """
         deepest = start.position.copy()
-        deepest[_Z] -= self.config.insertion.contact_search_depth_mm
+        deepest[_Z] -= self._search_depth
         return deepest.reshape(1, 3)
 
     def _on_begin(self, start: MotionState, now: float) -> None:
@@ -484,7 +493,7 @@ class GuardedDescend(Primitive):
                 f"{reference - z:.2f} mm {where}"
             )
             return
-        deepest = self._z_start - insertion.contact_search_depth_mm
+        deepest = self._z_start - self._search_depth
         if self._expected_surface is not None:
             entered_z = (
                 self._expected_surface - insertion.insertion_depth_mm - insertion.surface_margin_mm
@@ -492,7 +501,7 @@ class GuardedDescend(Primitive):
             deepest = min(deepest, entered_z - 1e-6)
         if self._contact_time is None and z < deepest:
             self._fail(
-                f"no contact within {insertion.contact_search_depth_mm:.1f} mm below the start "
+                f"no contact within {self._search_depth:.1f} mm below the start "
                 f"z {self._z_start:.2f} mm (pressing force {force:.2f} N < "
                 f"{insertion.contact_force_n:.2f} N)"
             )
@@ -533,7 +542,8 @@ class SpiralSearch(Primitive):
     there (no offline waypoints needed). Along z the admittance law holds
     ``insertion.contact_force_n``. While the pressing force is below half the contact force,
     or the tool is more than ``spiral.pause_drop_mm`` below the contact height, the spiral
-    pauses so the peg can fall in.
+    pauses so the peg can fall in; so does a lateral force above ``spiral.catch_force_n``
+    (a wall holds the peg, which may sink once the tool stops dragging it).
 
     Succeeds when the peg has entered (:func:`~bt_insert.motion.depth.has_entered`: the
     tool ``insertion.insertion_depth_mm`` below ``contact_height_mm``). A pause that does
@@ -571,6 +581,8 @@ class SpiralSearch(Primitive):
         self._lowest_paused_z = math.inf
         # The least drop since the spiral last moved on: sinking is measured from it.
         self._baseline_drop = 0.0
+        # Whether a lateral force above spiral.catch_force_n pauses the spiral.
+        self._catch_armed = True
 
     @property
     def spiral(self) -> ArchimedeanSpiral:
@@ -621,7 +633,10 @@ class SpiralSearch(Primitive):
         velocity[_Z] = -self._law.speed(force)
         self._baseline_drop = min(self._baseline_drop, drop)
         falling = force < _PAUSE_FORCE_FRACTION * insertion.contact_force_n
-        if falling or drop - self._baseline_drop >= spiral_config.pause_drop_mm:
+        if lateral < spiral_config.catch_force_n:
+            self._catch_armed = True
+        caught = self._catch_armed and lateral >= spiral_config.catch_force_n
+        if falling or caught or drop - self._baseline_drop >= spiral_config.pause_drop_mm:
             z = float(measured_pose[2, 3])
             if self._paused_since is None or z < self._lowest_paused_z - _PROGRESS_MM:
                 # Still sinking: the peg is falling in, not stuck.
@@ -643,8 +658,11 @@ class SpiralSearch(Primitive):
                     f">= insertion.spiral.jam_force_n {spiral_config.jam_force_n:.2f} N"
                 )
                 return
-            # Resting on a lead-in it cannot pass: move on along the spiral.
+            # Resting on a lead-in it cannot pass, or held by an edge it does not sink
+            # past: move on along the spiral (the lateral force must fall before it can
+            # pause the spiral again).
             self._baseline_drop = drop
+            self._catch_armed = False
         elif lateral >= spiral_config.jam_force_n:
             self._fail(
                 f"lateral force {lateral:.2f} N >= insertion.spiral.jam_force_n "

@@ -59,6 +59,8 @@ PUSH_ITERATIONS = 8
 """Gauss-Newton steps allowed to move a peg into its fitting pose."""
 ENTRY_DEPTH_MARGIN_MM = 0.05
 """A lead-in test asks for a fit this far below the chamfer's foot."""
+PULL_BACK_STEPS = 6
+"""Halvings that pull a lead-in's fit back towards where the peg stands."""
 _LEVEL_EPS = 1e-6
 
 
@@ -104,6 +106,13 @@ class ContactState:
     def in_contact(self) -> bool:
         """True while the axial spring is compressed."""
         return self.penetration_mm > 0.0
+
+
+def _between(
+    a: tuple[float, float, float], b: tuple[float, float, float], t: float
+) -> tuple[float, float, float]:
+    """The pose ``t`` of the way from ``a`` to ``b`` (x, y and yaw alike)."""
+    return (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2]))
 
 
 def _sdf(mask: NDArray[np.uint8], resolution: float) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -542,7 +551,14 @@ class ContactModel:
         if not sampler.active.size:
             return None
         pose_h = self._to_hole(index, target)
-        fitted, worst = self._project(grid, sampler, self._to_hole(index, origin), reach)
+        origin_h = self._to_hole(index, origin)
+        fitted, worst = self._project(grid, sampler, origin_h, reach)
+        if worst >= 0.0:
+            # It fits where it stands, if tightly: nothing need turn or push it (the
+            # projection would centre it in the fit, a correction the wrist resists).
+            fitted = origin_h
+        elif fitted is not None:
+            fitted = self._pull_back(grid, sampler, origin_h, fitted)
         # Off the raster (-inf) says nothing about how far: test again next cycle.
         far_away = math.isfinite(worst) and worst < -2.0 * reach
         self._far = (index, round(depth, 4), origin, worst) if far_away else None
@@ -558,6 +574,41 @@ class ContactModel:
             return None
         self._refused = None
         return self._to_world(index, fitted)
+
+    def _pull_back(
+        self,
+        grid: _HoleGrid,
+        sampler: _LevelSampler,
+        start: tuple[float, float, float],
+        fitted: tuple[float, float, float],
+    ) -> tuple[float, float, float]:
+        """The pose nearest ``start`` on the way to ``fitted`` where the peg still fits.
+
+        The projection pushes every sample onto a margin, which can centre the peg in a
+        tight fit and turn it further than the walls demand; the lead-in need push it only
+        until it fits (bisection on the segment, ``PULL_BACK_STEPS`` halvings).
+        """
+        low, high = 0.0, 1.0
+        for _ in range(PULL_BACK_STEPS):
+            mid = 0.5 * (low + high)
+            if self._worst_at(grid, sampler, _between(start, fitted, mid)) >= 0.0:
+                high = mid
+            else:
+                low = mid
+        return _between(start, fitted, high)
+
+    def _worst_at(
+        self, grid: _HoleGrid, sampler: _LevelSampler, pose_h: tuple[float, float, float]
+    ) -> float:
+        """Smallest signed distance of the active samples at a hole-frame pose."""
+        active = sampler.active
+        px, py = self._px[active], self._py[active]
+        c, s = math.cos(pose_h[2]), math.sin(pose_h[2])
+        g = grid.grid(c * px - s * py + pose_h[0], s * px + c * py + pose_h[1])
+        if g is None:
+            return -math.inf
+        sdf, _ = grid.signed_distance(sampler, *g)
+        return float(sdf.min())
 
     def _inside(
         self, index: int, target: tuple[float, float, float], depth: float
