@@ -88,7 +88,13 @@ KEYS: dict[str, KeySpec] = {
             ("TouchPlate",),
             "Per candidate index: the plate height the peg touched beside the hole",
         ),
-        KeySpec("contact_height_mm", "float", ("Contact",), "Tool height where contact was made"),
+        KeySpec(
+            "contact_height_mm",
+            "float",
+            ("Contact",),
+            "Tool height the attempt's depths are measured from: the plate touched beside "
+            "the hole, else where contact was made",
+        ),
         KeySpec("inserted", "bool", ("VerifyInserted",), "True once the peg is verified inserted"),
         KeySpec("safety_fault", "str", ("ForceGuard",), "Why the force guard halted motion"),
     )

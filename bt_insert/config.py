@@ -191,9 +191,17 @@ class ScoringConfig(Section):
 class SpiralConfig(Section):
     """Archimedean spiral search."""
 
-    max_radius_mm: float = Field(5.0, gt=0, le=50)
+    max_radius_mm: float = Field(
+        6.0,
+        gt=0,
+        le=50,
+        description=(
+            "Largest offset searched: it must cover the hole-centre error perception leaves"
+            " (the error budget's p95 localisation error; 5.8 mm on the realistic preset)"
+        ),
+    )
     turns: float = Field(
-        17.0,
+        21.0,
         gt=0,
         le=200,
         description=(
@@ -288,7 +296,13 @@ class SeatConfig(Section):
         ),
     )
     depth_tolerance_mm: float = Field(
-        0.5, gt=0, le=20, description="Seated when at most this short of depth_mm"
+        0.5,
+        gt=0,
+        le=20,
+        description=(
+            "Seated when within this of depth_mm; deeper than depth_mm by more is an opening"
+            " that is not the plug's mate (its shell would have met the receptacle)"
+        ),
     )
     settle_s: float = Field(
         0.2,
@@ -344,7 +358,9 @@ class TouchConfig(Section):
 
     Perception's plate height carries the depth camera's and the hand-eye calibration's
     errors (several mm); every depth the executive judges (entered, seated) is measured
-    from the plate, so the peg first touches the plate beside the hole.
+    from the plate, so the peg first touches the plate beside the hole. The touch starts
+    ``insertion.plate_clearance_mm`` above perception's height and looks as far below it;
+    a touch farther off than that is not the plate.
     """
 
     enabled: bool = Field(True, description="Touch the plate beside each hole tried")
@@ -357,21 +373,6 @@ class TouchConfig(Section):
             " hole by as much: more than half the held plug's width with its housing"
         ),
     )
-    clearance_mm: float = Field(
-        10.0,
-        gt=0,
-        le=200,
-        description="Height above perception's plate height the touch starts from",
-    )
-    tolerance_mm: float = Field(
-        8.0,
-        gt=0,
-        le=200,
-        description=(
-            "A touch farther than this from perception's plate height is not the plate"
-            " (clutter, an opening): the attempts keep perception's height"
-        ),
-    )
 
 
 class InsertionConfig(Section):
@@ -380,7 +381,30 @@ class InsertionConfig(Section):
     n_id: int = Field(2, ge=1, le=MAX_N_ID, description="Holes tried, best first")
     n_se2: int = Field(2, ge=1, le=4, description="Yaw hypotheses tried per hole")
     approach_height_mm: float = Field(
-        3.0, gt=0, le=200, description="Height above the hole for the approach"
+        3.0,
+        gt=0,
+        le=200,
+        description=(
+            "Height above a touched plate for the approach; above a plate height only"
+            " perceived, the approach keeps plate_clearance_mm"
+        ),
+    )
+    plate_height_sigma_mm: float = Field(
+        3.0,
+        gt=0,
+        le=100,
+        description=(
+            "1-sigma error of perception's plate height (depth scale, hand-eye calibration;"
+            " measure it for your cell). Position-controlled moves stay clearance_sigmas of"
+            " it above a perceived plate; the rest of the way down is the force-guarded"
+            " descent"
+        ),
+    )
+    clearance_sigmas: float = Field(
+        4.0,
+        ge=1,
+        le=20,
+        description="Clearance above a perceived plate, in plate_height_sigma_mm",
     )
     contact_force_n: float = Field(1.0, gt=0, le=100)
     approach_speed_mm_s: float = Field(
@@ -422,6 +446,16 @@ class InsertionConfig(Section):
     )
     touch: TouchConfig = TouchConfig()
     spiral: SpiralConfig = SpiralConfig()
+
+    @property
+    def plate_clearance_mm(self) -> float:
+        """How far above a perceived plate height position-controlled moves stop.
+
+        Returns:
+            ``clearance_sigmas * plate_height_sigma_mm``, at least ``approach_height_mm``.
+        """
+        return max(self.approach_height_mm, self.clearance_sigmas * self.plate_height_sigma_mm)
+
     seat: SeatConfig = SeatConfig()
     wiggle: WiggleConfig = WiggleConfig()
 

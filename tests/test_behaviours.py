@@ -6,6 +6,7 @@ plugin (the suite's conftest points it at the three-hole plate).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from pathlib import Path
@@ -23,9 +24,11 @@ from bt_insert.behaviours.context import Context
 from bt_insert.behaviours.insertion import (
     Approach,
     Contact,
+    MoveBeside,
     Retract,
     Seat,
     Spiral,
+    TouchPlate,
     VerifyInserted,
 )
 from bt_insert.behaviours.matching import EstimateYaw, RankHoles
@@ -280,3 +283,67 @@ def test_approach_puts_the_peg_not_the_tool_over_the_hole(
     ox, oy = estimate.offset_mm
     peg = pose[:2, 3] + np.array([c * ox - s * oy, s * ox + c * oy])
     np.testing.assert_allclose(peg, record.target_xyz[:2], atol=0.1)
+
+
+def _shifted_candidates(perception: PerceptionResult, dz_mm: float) -> list[object]:
+    """The detected holes with their plate height off by ``dz_mm`` (a depth-scale error)."""
+    return [
+        dataclasses.replace(c, centroid_world=np.add(c.centroid_world, (0.0, 0.0, dz_mm)))
+        for c in perception.candidates
+    ]
+
+
+def _touch_then_attempt() -> py_trees.composites.Sequence:
+    touch = py_trees.composites.Sequence(
+        "Touch", memory=True, children=[Retract(), MoveBeside(0), TouchPlate(0)]
+    )
+    return py_trees.composites.Sequence("Hole", memory=True, children=[touch, _attempt()])
+
+
+@pytest.mark.parametrize("dz_mm", [-7.0, 7.0])
+def test_touching_the_plate_replaces_a_perceived_height_several_mm_off(
+    sim_perception: PerceptionResult, sim_context: Context, dz_mm: float
+) -> None:
+    # 7 mm is over two sigmas of the realistic preset's plate-height error: a position
+    # move to 3 mm above that belief would drive into the plate (dz < 0) or let a peg
+    # resting on it pass as entered (dz > 0).
+    inputs = _attempt_inputs(sim_context, sim_perception)
+    inputs["candidates"] = _shifted_candidates(sim_perception, dz_mm)
+    plate_z = sim_context.cell.ground_truth.scene.plate.top_z
+    with blackboard_values(**inputs):
+        root = _touch_then_attempt()
+        tick_until_done(root, sim_context)
+        assert root.status == Status.SUCCESS, [c.feedback_message for c in root.children]
+        index = int(inputs["hole_ranking"][0])  # type: ignore[index]
+        touched = blackboard.read_value("plate_heights")[index]
+        # The arm's positioning and the grasp tilt leave well under a millimetre.
+        assert abs(touched - plate_z) < 1.0, (touched, plate_z)
+        record = blackboard.read_value("attempts")[-1]
+        assert record.outcome == "inserted"
+        assert abs(record.target_xyz[2] - touched) < 1e-9
+        assert sim_context.cell.ground_truth.inserted_hole.name == "hdmi"
+        assert record.peak_force_n < sim_context.config.safety.max_force_n
+
+
+@pytest.mark.parametrize("dz_mm", [-7.0, 7.0])
+def test_without_a_touch_the_descent_finds_the_plate_by_force_and_claims_nothing_unseen(
+    sim_perception: PerceptionResult, sim_context: Context, dz_mm: float
+) -> None:
+    inputs = _attempt_inputs(sim_context, sim_perception)
+    inputs["candidates"] = _shifted_candidates(sim_perception, dz_mm)
+    with blackboard_values(**inputs):
+        root = _attempt()
+        tick_until_done(root, sim_context)
+        record = blackboard.read_value("attempts")[-1]
+        # The approach stops plate_clearance_mm above the belief: clear of a plate higher
+        # than perceived, so the force guard never has to stop a position move.
+        clearance = sim_context.config.insertion.plate_clearance_mm
+        assert abs(record.tool_xyz[2] - (record.target_xyz[2] + clearance)) < 1e-9
+        assert record.peak_force_n < sim_context.config.safety.max_force_n
+        # With no plate reference a peg that fell in before touching anything cannot be
+        # judged seated: the attempt may fail with the peg in, never succeed without it.
+        inserted = sim_context.cell.ground_truth.inserted_hole
+        if root.status == Status.SUCCESS:
+            assert inserted is not None and inserted.name == "hdmi"
+        else:
+            assert record.outcome in ("contact", "spiral", "seat", "verify"), record

@@ -22,7 +22,7 @@ from bt_insert import blackboard
 from bt_insert.behaviours.base import MotionBehaviour
 from bt_insert.behaviours.context import Context
 from bt_insert.cell import Cell
-from bt_insert.config import Config
+from bt_insert.config import Config, InsertionConfig
 from bt_insert.errors import InputError
 from bt_insert.geometry import tool_down_pose, tool_yaw, wrap_angle
 from bt_insert.motion.control_loop import MotionHandle
@@ -135,8 +135,9 @@ class MoveBeside(MotionBehaviour):
 
     The point is ``insertion.touch.offset_mm`` off the hole's edge and as clear of every
     detected hole (:func:`~bt_insert.perception.touch.touch_point`); the peg stops
-    ``touch.clearance_mm`` above perception's plate height. Fails, and the attempts keep
-    perception's height, when every side of the hole is crowded.
+    ``insertion.plate_clearance_mm`` above perception's plate height, so a plate higher
+    than perceived is met by the guarded touch, not by this move. Fails, and the attempts
+    keep perception's height, when every side of the hole is crowded.
 
     Args:
         hole_rank: Rank of the hole (0 = best).
@@ -150,7 +151,8 @@ class MoveBeside(MotionBehaviour):
 
     def make_primitive(self) -> Primitive:
         """A MoveTo above the touch point, keeping the tool's yaw."""
-        touch = self.context.config.insertion.touch
+        insertion = self.context.config.insertion
+        touch = insertion.touch
         index = _ranked_candidate_index(self.board, self.hole_rank)
         candidates = self.board.candidates
         point = touch_point(candidates, index, touch.offset_mm)
@@ -159,7 +161,7 @@ class MoveBeside(MotionBehaviour):
                 f"no spot of the plate {touch.offset_mm:.1f} mm clear of the detected holes "
                 f"beside hole {index}: its attempts use perception's plate height"
             )
-        z = float(candidates[index].centroid_world[2]) + touch.clearance_mm
+        z = float(candidates[index].centroid_world[2]) + insertion.plate_clearance_mm
         yaw = tool_yaw(self.context.cell.robot.read_pose())
         self.feedback_message = f"beside hole {index} at ({point[0]:.1f}, {point[1]:.1f}) mm"
         return MoveTo(tool_down_pose(*point, z, yaw), self.context.config)
@@ -168,10 +170,10 @@ class MoveBeside(MotionBehaviour):
 class TouchPlate(MotionBehaviour):
     """Lowers the peg onto the plate beside a hole and records the height it touched.
 
-    The descent looks ``touch.clearance_mm + touch.tolerance_mm`` deep. A touch farther
-    than ``touch.tolerance_mm`` from perception's plate height is not the plate (clutter,
-    an opening) and fails; so does no touch at all (the point is off the plate). Either
-    way the attempts at the hole keep perception's height. Writes ``plate_heights``.
+    The force-guarded descent looks ``insertion.plate_clearance_mm`` below perception's
+    plate height. A touch farther than that from it is not the plate (clutter, an opening)
+    and fails; so does no touch at all (the point is off the plate). Either way the
+    attempts at the hole keep perception's height. Writes ``plate_heights``.
 
     Args:
         hole_rank: Rank of the hole (0 = best).
@@ -187,11 +189,9 @@ class TouchPlate(MotionBehaviour):
 
     def make_primitive(self) -> Primitive:
         """A GuardedDescend without an expected surface: only a touch ends it."""
-        touch = self.context.config.insertion.touch
+        clearance = self.context.config.insertion.plate_clearance_mm
         return GuardedDescend(
-            self.context.config,
-            name="TouchPlate",
-            search_depth_mm=touch.clearance_mm + touch.tolerance_mm,
+            self.context.config, name="TouchPlate", search_depth_mm=2.0 * clearance
         )
 
     def progress(self, handle: MotionHandle) -> str:
@@ -205,11 +205,11 @@ class TouchPlate(MotionBehaviour):
             raise RuntimeError(f"{handle.name} succeeded without a contact height")
         index = _ranked_candidate_index(self.board, self.hole_rank)
         perceived = float(self.board.candidates[index].centroid_world[2])
-        tolerance = self.context.config.insertion.touch.tolerance_mm
+        tolerance = self.context.config.insertion.plate_clearance_mm
         if abs(height - perceived) > tolerance:
             self.feedback_message = (
                 f"touched at z {height:.2f} mm, {height - perceived:+.2f} mm from perception's "
-                f"plate height (insertion.touch.tolerance_mm {tolerance:.1f}): not the plate"
+                f"plate height (insertion.plate_clearance_mm {tolerance:.1f}): not the plate"
             )
             return Status.FAILURE
         heights = dict(self.board.plate_heights) if self.board.exists("plate_heights") else {}
@@ -230,11 +230,29 @@ class _ApproachTarget:
     peg_yaw: float
     tool_xy: tuple[float, float]
     corrected: bool
+    touched: bool
+
+
+def _touched_plate_height(board: blackboard.SchemaClient, index: int) -> float | None:
+    """The plate height the peg touched beside candidate ``index``, if it did."""
+    heights = board.plate_heights if board.exists("plate_heights") else {}
+    height = heights.get(index)
+    return None if height is None else float(height)
+
+
+def _hover_height(target: _ApproachTarget, insertion: InsertionConfig) -> float:
+    """Where the approach stops above the plate: near a touched one, clear of a perceived one."""
+    clearance = insertion.approach_height_mm if target.touched else insertion.plate_clearance_mm
+    return target.xyz[2] + clearance
 
 
 class Approach(AttemptStep):
-    """Begins an attempt and moves the peg to ``approach_height_mm`` above a hole at one yaw
-    hypothesis.
+    """Begins an attempt and moves the peg above a hole at one yaw hypothesis.
+
+    Above a plate height the peg touched (``plate_heights``) it stops
+    ``approach_height_mm`` up; above one only perceived, ``plate_clearance_mm`` up, so
+    that a plate higher than perceived is met by the force-guarded descent that follows
+    and never by this position-controlled move.
 
     With an in-hand estimate (``in_hand``) the tool goes where it puts the peg, not itself,
     over the hole at the hypothesis' yaw; without one (peg views from files) the tool goes
@@ -269,7 +287,7 @@ class Approach(AttemptStep):
             world_yaw=wrap_angle(target.yaw),
             target_xyz=target.xyz,
         )
-        above = target.xyz[2] + self.context.config.insertion.approach_height_mm
+        above = _hover_height(target, self.context.config.insertion)
         self.context.attempts.report(
             peg_yaw=wrap_angle(target.peg_yaw),
             tool_xyz=(*target.tool_xy, above),
@@ -283,11 +301,12 @@ class Approach(AttemptStep):
         target = self._target
         if target is None:
             raise RuntimeError(f"{self.name}: make_primitive() outside initialise()")
-        above = target.xyz[2] + self.context.config.insertion.approach_height_mm
+        above = _hover_height(target, self.context.config.insertion)
         pose = tool_down_pose(*target.tool_xy, above, target.yaw)
         self.feedback_message = (
             f"to hole {target.hole_index} at {math.degrees(wrap_angle(target.yaw)):.1f} deg, "
             + ("corrected for the peg in hand" if target.corrected else "no in-hand estimate")
+            + ("" if target.touched else ", above perception's plate height")
         )
         return MoveTo(pose, self.context.config)
 
@@ -304,36 +323,51 @@ class Approach(AttemptStep):
             )
         index = _ranked_candidate_index(self.board, self.hole_rank)
         x, y, z = (float(v) for v in self.board.candidates[index].centroid_world)
-        touched = self.board.plate_heights if self.board.exists("plate_heights") else {}
-        z = float(touched.get(index, z))
+        touched = _touched_plate_height(self.board, index)
+        z = z if touched is None else touched
         estimate = self.board.in_hand if self.board.exists("in_hand") else None
         peg_yaw = hypotheses[self.yaw_rank].world_yaw
         tool_x, tool_y, yaw = corrected_tool_target((x, y), peg_yaw, estimate)
         yaw = nearest_equivalent_yaw(yaw, tool_yaw(self.context.cell.robot.read_pose()))
         return _ApproachTarget(
-            index, (x, y, z), yaw, peg_yaw, (tool_x, tool_y), estimate is not None
+            index,
+            (x, y, z),
+            yaw,
+            peg_yaw,
+            (tool_x, tool_y),
+            estimate is not None,
+            touched is not None,
         )
 
 
 class Contact(AttemptStep):
-    """Lowers under the stiffness law until the contact force is reached."""
+    """Lowers under the stiffness law until the contact force is reached.
+
+    Contact is detected by force, never by reaching a believed height. Only a plate height
+    the peg touched beside the hole is trusted as the surface: a well-aimed peg may then
+    enter without touching the plate, and the descent ends as contact at that height.
+    Above a perceived plate the descent looks ``2 * plate_clearance_mm`` deep and ends
+    only on a touch. Writes ``contact_height_mm``: the touched plate height when there is
+    one (every depth is judged from the plate), else the height where contact was made.
+    """
 
     step = "contact"
 
     def __init__(self, name: str = "Contact") -> None:
         super().__init__(name)
-        self.board = blackboard.attach(self, read=("attempts",), write=("contact_height_mm",))
+        self.board = blackboard.attach(
+            self, read=("attempts", "plate_heights"), write=("contact_height_mm",)
+        )
+        self._plate: float | None = None
 
     def make_primitive(self) -> Primitive:
-        """A GuardedDescend that knows the estimated plate height at the running attempt's hole.
-
-        A well-aimed peg enters the hole without touching the plate; the expected surface
-        lets the descent end (as contact at the plate height) instead of failing.
-        """
+        """A GuardedDescend, knowing the plate height at the running attempt's hole if touched."""
         record = self.context.attempts.require_running()
-        return GuardedDescend(
-            self.context.config, expected_surface_z_mm=float(record.target_xyz[2])
-        )
+        config = self.context.config
+        self._plate = _touched_plate_height(self.board, record.hole_index)
+        if self._plate is not None:
+            return GuardedDescend(config, expected_surface_z_mm=self._plate)
+        return GuardedDescend(config, search_depth_mm=2.0 * config.insertion.plate_clearance_mm)
 
     def progress(self, handle: MotionHandle) -> str:
         """Feedback while descending."""
@@ -345,7 +379,7 @@ class Contact(AttemptStep):
         if height is None:
             raise RuntimeError(f"{handle.name} succeeded without a contact height")
         self.report_peak()
-        self.board.contact_height_mm = height
+        self.board.contact_height_mm = height if self._plate is None else self._plate
         self.context.attempts.report(contact_height_mm=height)
         self.feedback_message = f"z={height:.2f} mm: {handle.reason}"
         return Status.SUCCESS
@@ -474,7 +508,11 @@ class VerifyInserted(AttemptStep):
             self.feedback_message = reason
             return Status.SUCCESS
         if not depth_ok:
-            reason = f"only {drop:.2f} mm below contact, insertion depth {self._expected:.2f} mm"
+            tolerance = self.context.config.insertion.seat.depth_tolerance_mm
+            reason = (
+                f"{drop:.2f} mm below the reference height, insertion depth "
+                f"{self._expected:.2f} +- {tolerance:.2f} mm"
+            )
         else:
             reason = f"not held by walls: {handle.reason}"
         self.feedback_message = reason

@@ -1,10 +1,12 @@
 """How deep the peg is, as the cell observes it: the one definition of *entered* and *seated*.
 
-Depth is the drop of the tool below the contact height (where the peg first pressed on the
-plate, or the plate height the descent expected): a position the robot measures, never the
-simulator's truth. The spiral stops once the peg has *entered* (dropped by
-``insertion.insertion_depth_mm``); the seating push and the verification ask for *seated*
-(within ``insertion.seat.depth_tolerance_mm`` of the plug's insertion depth).
+Depth is the drop of the tool below the reference height: the plate height the peg touched
+beside the hole, else where the peg first pressed on the plate; a position the robot
+measures, never the simulator's truth nor perception's belief. The spiral stops once the
+peg has *entered* (dropped by ``insertion.insertion_depth_mm``); the seating push and the
+verification ask for *seated*: within ``insertion.seat.depth_tolerance_mm`` of the plug's
+insertion depth, on either side. A plug in its mate stops at that depth (its shell meets
+the receptacle); one that goes deeper is in an opening that is not its mate.
 """
 
 from __future__ import annotations
@@ -46,11 +48,25 @@ def is_seated(drop_mm: float, expected_mm: float, seat: SeatConfig) -> bool:
     """Whether the peg is at its insertion depth.
 
     Args:
-        drop_mm: Drop below the contact height.
+        drop_mm: Drop below the reference height.
         expected_mm: The plug's insertion depth.
         seat: The seat section (``depth_tolerance_mm``).
 
     Returns:
-        True from ``expected_mm - depth_tolerance_mm`` down.
+        True within ``depth_tolerance_mm`` of ``expected_mm`` (False for NaN).
     """
-    return bool(drop_mm >= expected_mm - seat.depth_tolerance_mm)
+    return bool(abs(drop_mm - expected_mm) <= seat.depth_tolerance_mm)
+
+
+def is_past_depth(drop_mm: float, expected_mm: float, seat: SeatConfig) -> bool:
+    """Whether the peg went deeper than its mate would let it: a wrong opening.
+
+    Args:
+        drop_mm: Drop below the reference height.
+        expected_mm: The plug's insertion depth.
+        seat: The seat section (``depth_tolerance_mm``).
+
+    Returns:
+        True beyond ``expected_mm + depth_tolerance_mm``.
+    """
+    return bool(drop_mm > expected_mm + seat.depth_tolerance_mm)

@@ -26,7 +26,7 @@ from bt_insert.config import Config
 from bt_insert.errors import InputError
 from bt_insert.geometry import FloatArray, check_transform, rotation_vector
 from bt_insert.motion.admittance import AdmittanceLaw, admittance_speed
-from bt_insert.motion.depth import drop_below_contact, has_entered, is_seated
+from bt_insert.motion.depth import drop_below_contact, has_entered, is_past_depth, is_seated
 from bt_insert.motion.spiral import ArchimedeanSpiral
 from bt_insert.motion.trajectory import CartesianGenerator, MotionState, direction_scales
 
@@ -708,7 +708,9 @@ class SeatPush(Primitive):
     the full force for ``seat.settle_s``, the push succeeds if the peg is seated
     (:func:`~bt_insert.motion.depth.is_seated`) and fails if it is short of its insertion
     depth (a detent the allowed force cannot pass, a jam, an opening that is not its
-    mate). It also fails after ``seat.timeout_s``.
+    mate). It fails at once when the peg goes past its insertion depth
+    (:func:`~bt_insert.motion.depth.is_past_depth`: a larger opening), and after
+    ``seat.timeout_s``.
 
     Args:
         contact_height_mm: World z of the tool at contact.
@@ -742,7 +744,7 @@ class SeatPush(Primitive):
         self.metrics.contact_height_mm = self._contact_height
 
     def workspace_points(self, start: MotionState) -> FloatArray:
-        """The insertion depth below the contact height, under the start.
+        """The deepest the push may go (the insertion depth and its tolerance), under the start.
 
         Args:
             start: Commanded state at the start.
@@ -751,7 +753,8 @@ class SeatPush(Primitive):
             (1, 3) position.
         """
         bottom = start.position.copy()
-        bottom[_Z] = min(bottom[_Z], self._contact_height - self._expected)
+        deepest = self._expected + self.config.insertion.seat.depth_tolerance_mm
+        bottom[_Z] = min(bottom[_Z], self._contact_height - deepest)
         return bottom.reshape(1, 3)
 
     def _on_begin(self, start: MotionState, now: float) -> None:
@@ -781,6 +784,13 @@ class SeatPush(Primitive):
             # What it took: the largest force before the peg first reached its depth.
             self.metrics.seating_force_n = max(self.metrics.seating_force_n or 0.0, force)
             self._reached = is_seated(drop, self._expected, seat)
+        if is_past_depth(drop, self._expected, seat):
+            self._fail(
+                f"went {drop:.2f} mm below the reference height, past the insertion depth "
+                f"{self._expected:.2f} mm (+ insertion.seat.depth_tolerance_mm "
+                f"{seat.depth_tolerance_mm:.2f}): an opening that is not its mate"
+            )
+            return
         if z < self._lowest_z - _PROGRESS_MM:
             self._lowest_z = z
             self._still_since = now
