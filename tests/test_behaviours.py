@@ -314,7 +314,7 @@ def test_touching_the_plate_replaces_a_perceived_height_several_mm_off(
         root = _touch_then_attempt()
         tick_until_done(root, sim_context)
         assert root.status == Status.SUCCESS, [c.feedback_message for c in root.children]
-        index = int(inputs["hole_ranking"][0])  # type: ignore[index]
+        index = int(inputs["hole_ranking"][0])
         touched = blackboard.read_value("plate_heights")[index]
         # The arm's positioning and the grasp tilt leave well under a millimetre.
         assert abs(touched - plate_z) < 1.0, (touched, plate_z)

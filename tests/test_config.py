@@ -16,8 +16,11 @@ def test_defaults_are_the_papers_values() -> None:
     assert config.detection.overview_height_mm == 500.0
     assert config.insertion.approach_height_mm == 3.0
     assert config.insertion.contact_force_n == 1.0
-    assert config.insertion.spiral.max_radius_mm == 5.0
-    assert config.insertion.spiral.turns == 10.0
+    # The spiral is wider and denser than the paper's 5 mm and 10 turns: it must cover the
+    # realistic preset's p95 localisation error at a pitch the tightest lead-ins catch.
+    spiral = config.insertion.spiral
+    assert spiral.max_radius_mm == 6.0 and spiral.turns == 21.0
+    assert spiral.max_radius_mm / spiral.turns < 0.3
     assert (config.insertion.n_id, config.insertion.n_se2) == (2, 2)
     assert config.views.angled_view_deg == 30.0
     assert config.cycles_per_tick == 10

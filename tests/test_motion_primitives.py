@@ -409,7 +409,8 @@ def test_wiggle_finds_no_wall_for_a_peg_resting_on_the_plate() -> None:
 def test_workspace_points_cover_each_primitive() -> None:
     assert np.allclose(GuardedDescend(CONFIG).workspace_points(AT_100), [[0.0, 0.0, 92.0]])
     corners = SpiralSearch(97.0, CONFIG).workspace_points(AT_100)
-    assert corners[:, :2].min() == -5.0 and corners[:, :2].max() == 5.0
+    radius = CONFIG.insertion.spiral.max_radius_mm
+    assert corners[:, :2].min() == -radius and corners[:, :2].max() == radius
     assert corners[:, 2].min() == pytest.approx(97.0 - CONFIG.insertion.insertion_depth_mm)
     assert np.allclose(Retract(10.0, CONFIG).workspace_points(AT_100), [[0.0, 0.0, 110.0]])
 
