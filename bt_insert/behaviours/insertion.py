@@ -186,9 +186,14 @@ class TouchPlate(MotionBehaviour):
         self.board = blackboard.attach(
             self, read=("hole_ranking", "candidates", "plate_heights"), write=("plate_heights",)
         )
+        self._index = -1
+        self._perceived = math.nan
 
     def make_primitive(self) -> Primitive:
         """A GuardedDescend without an expected surface: only a touch ends it."""
+        # The hole is resolved before moving: missing inputs fail the touch at once.
+        self._index = _ranked_candidate_index(self.board, self.hole_rank)
+        self._perceived = float(self.board.candidates[self._index].centroid_world[2])
         clearance = self.context.config.insertion.plate_clearance_mm
         return GuardedDescend(
             self.context.config, name="TouchPlate", search_depth_mm=2.0 * clearance
@@ -203,8 +208,7 @@ class TouchPlate(MotionBehaviour):
         height = handle.metrics.contact_height_mm
         if height is None:
             raise RuntimeError(f"{handle.name} succeeded without a contact height")
-        index = _ranked_candidate_index(self.board, self.hole_rank)
-        perceived = float(self.board.candidates[index].centroid_world[2])
+        index, perceived = self._index, self._perceived
         tolerance = self.context.config.insertion.plate_clearance_mm
         if abs(height - perceived) > tolerance:
             self.feedback_message = (
