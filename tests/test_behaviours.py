@@ -153,11 +153,21 @@ def _attempt() -> py_trees.composites.Sequence:
     )
 
 
+def _touch_then_attempt() -> py_trees.composites.Sequence:
+    touch = py_trees.composites.Sequence(
+        "Touch", memory=True, children=[Retract(), MoveBeside(0), TouchPlate(0)]
+    )
+    return py_trees.composites.Sequence("Hole", memory=True, children=[touch, _attempt()])
+
+
 def test_attempt_inserts_the_peg(sim_perception: PerceptionResult, sim_context: Context) -> None:
+    # As in the tree, the plate is touched beside the hole first: depths are judged from it.
     with blackboard_values(**_attempt_inputs(sim_context, sim_perception)):
-        root = _attempt()
+        root = _touch_then_attempt()
         tick_until_done(root, sim_context)
-        assert root.status == Status.SUCCESS, [c.feedback_message for c in root.children]
+        assert root.status == Status.SUCCESS, [
+            c.feedback_message for c in root.children[1].children
+        ]
         assert sim_context.cell.ground_truth.inserted_hole.name == "hdmi"
         record = blackboard.read_value("attempts")[-1]
         assert record.outcome == "inserted" and blackboard.read_value("inserted") is True
@@ -291,13 +301,6 @@ def _shifted_candidates(perception: PerceptionResult, dz_mm: float) -> list[obje
         dataclasses.replace(c, centroid_world=np.add(c.centroid_world, (0.0, 0.0, dz_mm)))
         for c in perception.candidates
     ]
-
-
-def _touch_then_attempt() -> py_trees.composites.Sequence:
-    touch = py_trees.composites.Sequence(
-        "Touch", memory=True, children=[Retract(), MoveBeside(0), TouchPlate(0)]
-    )
-    return py_trees.composites.Sequence("Hole", memory=True, children=[touch, _attempt()])
 
 
 @pytest.mark.parametrize("dz_mm", [-7.0, 7.0])
