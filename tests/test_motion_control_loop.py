@@ -147,7 +147,7 @@ def on_the_spiral(turns: float) -> tuple[float, float]:
     return -float(point[0]), -float(point[1])
 
 
-# The DC plug and the USB-A plug have 0.2-0.4 mm of play: the 0.5 mm pitch of the spiral
+# The DC plug and the USB-A plug have 0.2-0.4 mm of play: the 0.29 mm pitch of the spiral
 # finds them from anywhere. The USB-C plug has 0.05 mm: the spiral finds it where its
 # path crosses the opening, not from any offset.
 @pytest.mark.parametrize(
@@ -171,7 +171,7 @@ def test_spiral_finds_the_hole_from_a_lateral_offset_and_the_push_seats_it(
         loop.start()
         contact = approach_and_touch(loop, cell, config, offset)
         handle = loop.run(SpiralSearch(contact, config))
-        finish(loop, handle, 12_000, chunk=35)
+        finish(loop, handle, 14_000, chunk=35)
         assert handle.status is PrimitiveStatus.SUCCEEDED, handle.reason
         radius = handle.metrics.spiral_radius_mm
         assert radius == pytest.approx(math.hypot(*offset), abs=0.6)
@@ -270,10 +270,13 @@ def test_a_motion_that_ends_while_moving_hands_over_to_the_brake_without_a_stall
     assert jerk.max() <= config.motion.max_jerk_mm_s3 * 1.001
 
 
-# What fails here is the extent of the spiral, not its speed: walking it at 10 mm/s instead
-# of 4 keeps the whole 157 mm spiral to ~4500 cycles.
+# What fails here is the extent of the spiral, not its speed: a 5 mm, 10-turn spiral walked
+# at 10 mm/s instead of 4 keeps the whole 157 mm to ~4500 cycles.
+SHORT_FAST_SPIRAL = {"tangential_speed_mm_s": 10.0, "max_radius_mm": 5.0, "turns": 10.0}
+
+
 @pytest.mark.parametrize(
-    "config", [sim_config(insertion={"spiral": {"tangential_speed_mm_s": 10.0}})], ids=["10mm_s"]
+    "config", [sim_config(insertion={"spiral": SHORT_FAST_SPIRAL})], ids=["10mm_s"]
 )
 def test_spiral_fails_cleanly_beyond_its_radius(
     loop: ControlLoop, cell: Cell, config: Config
