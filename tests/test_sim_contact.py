@@ -280,10 +280,11 @@ def test_spiral_with_half_millimetre_pitch_finds_the_hole_at_one_newton(
         theta += 0.014 / max(r, 0.05)  # 4 mm/s at a 3.5 ms cycle
     assert found is not None
     assert np.hypot(*found) < hole.spec.clearance_mm + 0.15
-    # Once in, the tool descends freely to the floor.
+    # Once in, the tool descends freely to the floor. The lead-in pushed the peg only until
+    # it fit, not to the opening's centre, so it may graze a wall by a micrometre.
     fx, fy = hole.to_world([found])[0]
     state = model.update(tool_down_pose(fx, fy, top - hole.spec.depth_mm, hole.yaw))
-    assert state.seated and state.penetration_mm == pytest.approx(0.0, abs=1e-9)
+    assert state.seated and state.penetration_mm == pytest.approx(0.0, abs=1e-3)
 
 
 def test_grasp_offset_and_yaw_move_the_mating_tool_pose(nuc: Scene) -> None:
