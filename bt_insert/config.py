@@ -175,15 +175,39 @@ class GeometricConfig(Section):
     )
 
 
+SCORERS = ("default", "vlm", "remote", "surrogate")
+"""Scorers the command line offers (the paper's baselines are ``eval matching`` variants)."""
+InnerScorerName = Literal["default", "vlm", "remote", "feature", "name"]
+
+
+class SurrogateConfig(Section):
+    """The surrogate scorer: another scorer's answers with a VLM's errors at set rates.
+
+    The defaults are a model derived from the paper's tables (README, "The surrogate
+    scorer"), not a measurement.
+    """
+
+    inner: InnerScorerName = Field("default", description="Scorer whose answers are taken as right")
+    identification_accuracy: float = Field(
+        37.0 / 41.0, ge=0, le=1, description="Hole queries that keep the inner best first"
+    )
+    yaw_flip_rate: float = Field(
+        10.0 / 41.0, ge=0, le=1, description="Keyed rotation queries that put the flip first"
+    )
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="Mixed with each query's image bytes")
+
+
 class ScoringConfig(Section):
     """Peg-hole matching and yaw ranking."""
 
-    scorer: Literal["default", "vlm", "remote", "feature", "name"] = Field(
+    scorer: Literal["default", "vlm", "remote", "feature", "name", "surrogate"] = Field(
         "default",
-        description="default = geometric (no weights); feature and name are paper baselines",
+        description="default = geometric (no weights); feature and name are paper baselines; "
+        "surrogate = scoring.surrogate.inner with injected errors",
     )
     variant: Literal["two", "cross", "angled", "three"] = "two"
     geometric: GeometricConfig = GeometricConfig()
+    surrogate: SurrogateConfig = SurrogateConfig()
     vlm: VLMConfig = VLMConfig()
     remote: RemoteConfig = RemoteConfig()
 

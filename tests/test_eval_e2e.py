@@ -14,6 +14,7 @@ from bt_insert.errors import InputError
 from bt_insert.eval.e2e import (
     AttemptVerdict,
     EpisodeSummary,
+    Tolerances,
     confirm_insertion,
     episode_specs,
     final_cause,
@@ -72,9 +73,10 @@ def test_judge_attempt_causes(scene: Scene) -> None:
     assert (
         judge_attempt(_attempt(scene, "usb-c", 180.0, "contact"), scene, "usb-c").cause == "spiral"
     )
+    # Dropped in but did not seat: the seating failed, whatever the yaw.
     assert (
         judge_attempt(_attempt(scene, "dc-jack", 90.0, "verify"), scene, "dc-jack").cause
-        == "spiral"
+        == "seating"
     )
     assert judge_attempt(_attempt(scene, "hdmi", 0.0, "safety"), scene, "hdmi").cause == "safety"
     inserted_elsewhere = judge_attempt(_attempt(scene, "usb-a", 0.0, "inserted"), scene, "usb-c")
@@ -82,6 +84,31 @@ def test_judge_attempt_causes(scene: Scene) -> None:
     # The peg sits turned in the gripper: the tool yaw that mates changes with it.
     turned = _attempt(scene, "hdmi", -90.0, "inserted")
     assert judge_attempt(turned, scene, "hdmi", grasp_yaw=math.radians(90.0)).cause is None
+
+
+def test_judge_attempt_uses_the_truth_of_where_the_peg_stood(scene: Scene) -> None:
+    tolerances = Tolerances(capture_yaw_deg=5.0, spiral_radius_mm=5.0)
+    attempt = _attempt(scene, "rj45", 0.0, "spiral")
+
+    def truth(yaw: float, offset: float, hole: str = "rj45") -> dict[str, object]:
+        return {
+            "hole": hole,
+            "insertion_yaw_error_deg": yaw,
+            "insertion_offset_mm": offset,
+            "capture_mm": 0.55,
+        }
+
+    # A hypothesis 8 degrees off was once filed under the spiral (below 20 degrees);
+    # the compliance corrects 5, so it is a yaw failure.
+    assert judge_attempt(attempt, scene, "rj45", 0.0, truth(8.0, 1.0), tolerances).cause == "yaw"
+    judged = judge_attempt(attempt, scene, "rj45", 0.0, truth(2.0, 6.0), tolerances)
+    assert (judged.cause, judged.insertion_offset_mm) == ("localisation", 6.0)
+    assert judge_attempt(attempt, scene, "rj45", 0.0, truth(2.0, 5.3), tolerances).cause == (
+        "spiral"
+    )
+    # A truth about another hole is not this attempt's: the hypothesis rule applies.
+    other = truth(8.0, 9.0, hole="hdmi")
+    assert judge_attempt(attempt, scene, "rj45", 0.0, other, tolerances).cause == "spiral"
 
 
 def _verdict(hole: str | None, cause: str | None) -> AttemptVerdict:
@@ -104,6 +131,9 @@ def test_final_cause_after_retries() -> None:
         _verdict("hdmi", "identification"),
     ]
     assert final_cause(mixed, "not_inserted", "rj45") == "spiral"
+    furthest = [_verdict("rj45", "yaw"), _verdict("rj45", "localisation")]
+    assert final_cause(furthest, "not_inserted", "rj45") == "localisation"
+    assert final_cause([*furthest, _verdict("rj45", "seating")], "x", "rj45") == "seating"
     assert (
         final_cause([_verdict("rj45", "yaw"), _verdict("rj45", "safety")], "safety_abort", "rj45")
         == "safety"

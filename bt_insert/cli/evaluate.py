@@ -148,7 +148,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     Args:
         commands: The sub-parsers of ``bt-insert``.
     """
-    from bt_insert.config import SIM_PRESETS
+    from bt_insert.config import SCORERS, SIM_PRESETS
 
     evaluate = commands.add_parser(
         "eval", help="benchmarks: matching tables, end-to-end"
@@ -167,7 +167,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     matching.add_argument("dataset", help="dataset folder (from bt-insert scene dataset)")
     matching.add_argument(
         "--scorer",
-        choices=("default", "vlm", "remote"),
+        choices=SCORERS,
         default="default",
         help="scorer to evaluate (default: the geometric one)",
     )
@@ -204,7 +204,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     e2e.add_argument(
         "--scorer",
-        choices=("default", "vlm", "remote"),
+        choices=SCORERS,
         default="default",
         help="scorer (default: the geometric one)",
     )

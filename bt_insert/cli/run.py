@@ -141,7 +141,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     Args:
         commands: The sub-parsers of ``bt-insert``.
     """
-    from bt_insert.config import SIM_PRESETS
+    from bt_insert.config import SCORERS, SIM_PRESETS
 
     run = add_verb(
         commands,
@@ -184,9 +184,10 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     run.add_argument(
         "--scorer",
-        choices=("default", "vlm", "remote"),
+        choices=SCORERS,
         default=None,
-        help="hole and yaw scorer: default (geometric, no weights), vlm (local model), remote",
+        help="hole and yaw scorer: default (geometric, no weights), vlm (local model), remote, "
+        "surrogate (scoring.surrogate.inner with a VLM's errors at set rates)",
     )
     run.add_argument(
         "--preset",

@@ -16,8 +16,16 @@ simulator agrees that the peg is in it. Failed
 attempts are attributed to one cause:
 
 * ``identification``: the attempt went to another hole (or to no hole at all);
-* ``yaw``: the right hole at a wrong yaw;
-* ``spiral``: the right hole and yaw, but approach, contact or the spiral search failed;
+* ``yaw``: the right hole, but the peg truly stood further from a mating yaw than the
+  wrist compliance corrects (``sim.capture_yaw_deg``): whether from the scorer's
+  hypothesis, a flip, or the in-hand estimate;
+* ``localisation``: the right hole and a yaw within the compliance, but the peg truly
+  stood further off the opening than the spiral reaches (``insertion.spiral.max_radius_mm``
+  plus the hole's clearance and chamfer);
+* ``spiral``: the right hole, yaw and a reachable offset, but approach, contact or the
+  spiral search failed;
+* ``seating``: the peg dropped into the mating hole but did not seat (``Verify Inserted``
+  failed);
 * ``false_success``: the executive reported the peg inserted in the mating hole, but the
   simulator's truth says it is not (not in the hole, or in another one);
 * ``safety``: a safety rule halted motion;
@@ -64,7 +72,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from bt_insert.config import SIM_PRESETS, Config, with_overrides
+from bt_insert.config import SCORERS, SIM_PRESETS, Config, with_overrides
 from bt_insert.errors import DeviceError, InputError, Outcome, SafetyAbort
 from bt_insert.eval.backend import Backend, EpisodeJob, EpisodeResult, LocalBackend, run_in_scratch
 from bt_insert.output_dir import OutputLock, prepare_dir, write_text
@@ -76,7 +84,9 @@ from bt_insert.sim.scene_file import load_scene
 CAUSES = (
     "identification",
     "yaw",
+    "localisation",
     "spiral",
+    "seating",
     "false_success",
     "safety",
     "detection",
@@ -84,7 +94,7 @@ CAUSES = (
     "infrastructure",
 )
 YAW_TOLERANCE_DEG = 20.0
-"""A yaw this close to a mating yaw counts as right: rotation hypotheses are 90 degrees apart."""
+"""Without the simulator's per-attempt truth, a hypothesis this close to a mating yaw is right."""
 HOLE_REACH_MARGIN_MM = 5.0
 """An attempt targets a hole when its target lies within the hole's radius plus this."""
 PLACEMENT_SEED_STRIDE = 1000
@@ -114,15 +124,43 @@ class EpisodeSpec:
 
 
 @dataclass(frozen=True)
+class Tolerances:
+    """What the cell absorbs by itself: errors within these are not the attempt's cause.
+
+    Attributes:
+        capture_yaw_deg: Largest yaw error the wrist compliance corrects.
+        spiral_radius_mm: Largest offset the spiral search reaches.
+    """
+
+    capture_yaw_deg: float
+    spiral_radius_mm: float
+
+    @classmethod
+    def of(cls, config: Config) -> Tolerances:
+        """The tolerances of an episode's configuration.
+
+        Args:
+            config: The episode's configuration.
+
+        Returns:
+            ``sim.capture_yaw_deg`` and ``insertion.spiral.max_radius_mm``.
+        """
+        return cls(config.sim.capture_yaw_deg, config.insertion.spiral.max_radius_mm)
+
+
+@dataclass(frozen=True)
 class AttemptVerdict:
     """One attempt judged against the simulator's truth.
 
     Attributes:
         hole: Scene hole the attempt went to, None when it was near no hole.
         yaw_rank: Rank of the yaw hypothesis tried.
-        yaw_error_deg: Distance of the peg yaw from the nearest mating yaw of that hole.
+        yaw_error_deg: Distance of the peg yaw hypothesis (plus the true grasp yaw) from the
+            nearest mating yaw of that hole.
         outcome: The executive's outcome of the attempt.
         cause: Failure cause (one of :data:`CAUSES`), None when it inserted into the mate.
+        insertion_yaw_error_deg: The peg's true yaw at the approach pose against that hole.
+        insertion_offset_mm: The peg's true offset at the approach pose from that hole.
     """
 
     hole: str | None
@@ -130,6 +168,8 @@ class AttemptVerdict:
     yaw_error_deg: float | None
     outcome: str
     cause: str | None
+    insertion_yaw_error_deg: float | None = None
+    insertion_offset_mm: float | None = None
 
 
 @dataclass
@@ -190,15 +230,29 @@ def nearest_hole(scene: Scene, xy: Sequence[float]) -> str | None:
 
 
 def judge_attempt(
-    attempt: AttemptRecord, scene: Scene, peg: str, grasp_yaw: float = 0.0
+    attempt: AttemptRecord,
+    scene: Scene,
+    peg: str,
+    grasp_yaw: float = 0.0,
+    truth: dict[str, Any] | None = None,
+    tolerances: Tolerances | None = None,
 ) -> AttemptVerdict:
     """Judges one attempt against the scene's truth.
+
+    With the simulator's truth of the attempt (where the peg truly stood at the approach
+    pose) and the cell's tolerances, a yaw is wrong when the compliance could not absorb
+    it and an offset when the spiral could not reach it; without them, a hypothesis more
+    than :data:`YAW_TOLERANCE_DEG` from a mating yaw is wrong and any other failure on
+    the right hole is the spiral's.
 
     Args:
         attempt: The executive's record.
         scene: The true scene of the episode.
         peg: Name of the mating hole of the peg held.
         grasp_yaw: Yaw of the peg in the gripper, radians.
+        truth: The attempt's entry of the error budget's ``attempts``
+            (:meth:`bt_insert.sim.cell.SimGroundTruth.attempt_truth`), if known.
+        tolerances: The cell's tolerances, needed with ``truth``.
 
     Returns:
         The verdict.
@@ -207,12 +261,25 @@ def judge_attempt(
     error = None
     if hole_name is not None:
         error = scene.hole(hole_name).yaw_error_deg(attempt.world_yaw + grasp_yaw)
+    known = truth is not None and tolerances is not None and truth.get("hole") == hole_name
+    true_yaw = truth.get("insertion_yaw_error_deg") if known and truth else None
+    true_offset = truth.get("insertion_offset_mm") if known and truth else None
     if attempt.outcome == "safety":
         cause: str | None = "safety"
     elif hole_name != peg:
         cause = "identification"
     elif attempt.outcome == "inserted":
         cause = None
+    elif attempt.outcome == "verify":
+        cause = "seating"
+    elif true_yaw is not None and tolerances is not None:
+        capture = float((truth or {}).get("capture_mm") or 0.0)
+        if true_yaw > tolerances.capture_yaw_deg:
+            cause = "yaw"
+        elif true_offset is not None and true_offset > tolerances.spiral_radius_mm + capture:
+            cause = "localisation"
+        else:
+            cause = "spiral"
     elif error is not None and error > YAW_TOLERANCE_DEG:
         cause = "yaw"
     else:
@@ -223,6 +290,8 @@ def judge_attempt(
         None if error is None else round(error, 3),
         attempt.outcome,
         cause,
+        None if true_yaw is None else float(true_yaw),
+        None if true_offset is None else float(true_offset),
     )
 
 
@@ -261,8 +330,9 @@ def final_cause(verdicts: Sequence[AttemptVerdict], outcome: str, peg: str) -> s
     Returns:
         One of :data:`CAUSES`: safety when any safety rule fired, false_success when the
         executive claimed an insertion the truth does not confirm, detection without
-        attempts, identification when no attempt reached the mating hole, yaw when every
-        attempt there had a wrong yaw, else spiral.
+        attempts, identification when no attempt reached the mating hole; else the cause
+        of the attempt on the mating hole that got furthest: seating before spiral before
+        localisation before yaw.
     """
     if outcome in ("error", "bad_input", "interrupted"):
         return "error"
@@ -275,9 +345,11 @@ def final_cause(verdicts: Sequence[AttemptVerdict], outcome: str, peg: str) -> s
     on_mate = [v for v in verdicts if v.hole == peg]
     if not on_mate:
         return "identification"
-    if all(v.cause == "yaw" for v in on_mate):
-        return "yaw"
-    return "spiral"
+    causes = {v.cause for v in on_mate}
+    for cause in ("seating", "spiral", "localisation"):
+        if cause in causes:
+            return cause
+    return "yaw" if "yaw" in causes else "spiral"
 
 
 def episode_specs(
@@ -398,9 +470,13 @@ def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
             wall_s=time.perf_counter() - wall0,
         )
     scene = load_scene(config.sim.scene, seed=config.sim.seed)
+    grasp_yaw = true_grasp_yaw(result.ground_truth, config)
+    truths = list((result.error_budget or {}).get("attempts") or [])
+    truths += [None] * (len(result.attempts) - len(truths))
+    tolerances = Tolerances.of(config)
     verdicts = [
-        judge_attempt(a, scene, spec.peg, true_grasp_yaw(result.ground_truth, config))
-        for a in result.attempts
+        judge_attempt(a, scene, spec.peg, grasp_yaw, truth, tolerances)
+        for a, truth in zip(result.attempts, truths, strict=False)
     ]
     outcome = result.outcome.label
     truth = (result.ground_truth or {}).get("inserted_hole", spec.peg)
@@ -608,7 +684,7 @@ def budget_samples(episodes: Sequence[EpisodeSummary]) -> dict[str, list[float]]
     samples: dict[str, list[float]] = {}
     for episode in episodes:
         for name, value in (episode.error_budget or {}).items():
-            if name == "hole":
+            if name in ("hole", "attempts"):
                 continue
             values = samples.setdefault(name, [])
             if isinstance(value, int | float) and math.isfinite(value):
@@ -728,8 +804,8 @@ def run_e2e(
         plot_success_by_connector,
     )
 
-    if scorer not in ("default", "vlm", "remote"):
-        raise InputError(f"--scorer: unknown scorer {scorer!r}, expected default, vlm or remote")
+    if scorer not in SCORERS:
+        raise InputError(f"--scorer: unknown scorer {scorer!r}, expected {', '.join(SCORERS)}")
     if preset is not None and preset not in SIM_PRESETS:
         raise InputError(f"--preset: unknown preset {preset!r}, expected {', '.join(SIM_PRESETS)}")
     backend = backend or LocalBackend(workers)

@@ -18,7 +18,7 @@ from typing import Any, Literal
 
 from tqdm import tqdm
 
-from bt_insert.config import ScoringConfig
+from bt_insert.config import SCORERS, ScoringConfig
 from bt_insert.errors import InputError
 from bt_insert.eval.dataset import Category, MatchingDataset, load_dataset
 from bt_insert.output_dir import prepare_dir, write_text
@@ -26,7 +26,6 @@ from bt_insert.scoring.answer import Answer, Scorer
 from bt_insert.scoring.ranking import rank, rank_without_probability
 
 RankingRule = Literal["probability", "exactly-one-yes"]
-SCORERS = ("default", "vlm", "remote")
 PROMPT_VARIANTS = ("two", "cross", "angled", "three")
 VARIANTS = (*PROMPT_VARIANTS, "name", "noprob", "feature")
 """``--variant`` values: the prompt variants, the paper's two baselines and the ranking ablation."""

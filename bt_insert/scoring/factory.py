@@ -35,7 +35,8 @@ def build_scorer(config: ScoringConfig) -> Scorer:
 
     ``default`` needs no weights; ``vlm``, ``feature`` and ``name`` use the local model in
     ``config.vlm``, loaded on first use and kept for the process (keyed by its path,
-    device and dtype); ``remote`` talks to the server in ``config.remote``. The prompt variant
+    device and dtype); ``remote`` talks to the server in ``config.remote``; ``surrogate``
+    wraps the scorer named by ``config.surrogate.inner`` and injects its errors. The prompt variant
     applies to ``vlm``, ``remote`` and ``feature``; ``name`` always shows both views.
 
     Args:
@@ -47,6 +48,16 @@ def build_scorer(config: ScoringConfig) -> Scorer:
     Raises:
         InputError: If the model is not available locally or a setting is invalid.
     """
+    if config.scorer == "surrogate":
+        from bt_insert.scoring.surrogate import SurrogateScorer
+
+        surrogate = config.surrogate
+        return SurrogateScorer(
+            build_scorer(config.model_copy(update={"scorer": surrogate.inner})),
+            identification_accuracy=surrogate.identification_accuracy,
+            yaw_flip_rate=surrogate.yaw_flip_rate,
+            seed=surrogate.seed,
+        )
     if config.scorer == "default":
         geometric = config.geometric
         return GeometricScorer(

@@ -184,10 +184,16 @@ class SimGroundTruth:
         Args:
             belief: What the executive believed.
 
+        Every attempt also gets its own truth under ``attempts`` (see
+        :meth:`attempt_truth`), from which an evaluation tells a yaw the compliance could
+        not absorb from an offset the spiral could not reach.
+
         Returns:
-            The fields of :data:`BUDGET_FIELDS` plus ``hole`` (the chosen hole's name).
+            The fields of :data:`BUDGET_FIELDS` plus ``hole`` (the chosen hole's name) and
+            ``attempts`` (one :meth:`attempt_truth` per attempt, in order).
         """
         budget: dict[str, Any] = {"hole": None, **dict.fromkeys(BUDGET_FIELDS)}
+        budget["attempts"] = [self.attempt_truth(a) for a in belief.attempts]
         estimate = belief.in_hand
         if estimate is not None:
             centre, yaw = self.in_hand_truth()
@@ -215,6 +221,32 @@ class SimGroundTruth:
         if attempt.spiral_radius_mm is not None:
             budget["spiral_radius_mm"] = _rounded(attempt.spiral_radius_mm)
         return budget
+
+    def attempt_truth(self, attempt: AttemptRecord) -> dict[str, Any]:
+        """Where one attempt truly put the peg, against the hole it aimed at.
+
+        Args:
+            attempt: The executive's record of the attempt.
+
+        Returns:
+            ``hole`` (the hole aimed at, None when near none), ``insertion_offset_mm`` and
+            ``insertion_yaw_error_deg`` (the peg at the approach pose against that hole)
+            and ``capture_mm`` (the hole's clearance plus chamfer: how far off centre a
+            peg still drops in); the numbers are None without a hole.
+        """
+        hole = self.scene.hole_at(attempt.target_xyz, ATTEMPT_REACH_MM)
+        if hole is None:
+            return {
+                "hole": None,
+                "insertion_offset_mm": None,
+                "insertion_yaw_error_deg": None,
+                "capture_mm": None,
+            }
+        return {
+            "hole": hole.name,
+            **self._insertion_errors(attempt, hole),
+            "capture_mm": _rounded(hole.spec.clearance_mm + hole.spec.chamfer_mm),
+        }
 
     def _insertion_errors(self, attempt: AttemptRecord, hole: PlacedHole) -> dict[str, float]:
         x, y, z = attempt.tool_xyz if attempt.tool_xyz is not None else attempt.target_xyz
