@@ -26,6 +26,9 @@ GraspOffset = Annotated[float, Field(ge=-50.0, le=50.0)]
 GraspTilt = Annotated[float, Field(ge=-45.0, le=45.0)]
 MAX_N_ID = 32
 """Most holes an episode tries (the tree holds N_ID x N_SE2 attempt subtrees)."""
+YAW_CANDIDATE_COUNTS = {"rect4": 4, "fine": 12}
+"""Yaw hypotheses each ``scoring.yaw_candidates`` setting ranks."""
+MAX_N_SE2 = max(YAW_CANDIDATE_COUNTS.values())
 MIN_CYCLE_TIME_S = 0.0005
 """Shortest control cycle: faster than any industrial controller's real-time interface."""
 MAX_CYCLE_TIME_S = 0.1
@@ -206,6 +209,11 @@ class ScoringConfig(Section):
         "surrogate = scoring.surrogate.inner with injected errors",
     )
     variant: Literal["two", "cross", "angled", "three"] = "two"
+    yaw_candidates: Literal["rect4", "fine"] = Field(
+        "rect4",
+        description="rect4 = the paper's four rotations of the minimum-area rectangle; "
+        "fine = twelve rotations 30 degrees apart, each refined by the scorer's residual angle",
+    )
     geometric: GeometricConfig = GeometricConfig()
     surrogate: SurrogateConfig = SurrogateConfig()
     vlm: VLMConfig = VLMConfig()
@@ -233,7 +241,12 @@ class InsertionConfig(Section):
     """The insertion attempt and its retries."""
 
     n_id: int = Field(2, ge=1, le=MAX_N_ID, description="Holes tried, best first")
-    n_se2: int = Field(2, ge=1, le=4, description="Yaw hypotheses tried per hole")
+    n_se2: int = Field(
+        2,
+        ge=1,
+        le=MAX_N_SE2,
+        description="Yaw hypotheses tried per hole (at most 4 with scoring.yaw_candidates rect4)",
+    )
     approach_height_mm: float = Field(
         3.0, gt=0, le=200, description="Height above the hole for the approach"
     )
@@ -785,6 +798,17 @@ class Config(Section):
     cell: CellConfig = CellConfig()
     sim: SimConfig = SimConfig()
     tree: TreeConfig = TreeConfig()
+
+    @model_validator(mode="after")
+    def _yaw_hypotheses_exist(self) -> Config:
+        available = YAW_CANDIDATE_COUNTS[self.scoring.yaw_candidates]
+        if self.insertion.n_se2 > available:
+            raise ValueError(
+                f"insertion.n_se2 = {self.insertion.n_se2} exceeds the {available} yaw "
+                f"hypotheses of scoring.yaw_candidates = {self.scoring.yaw_candidates}"
+                + (" (use fine for more)" if self.scoring.yaw_candidates == "rect4" else "")
+            )
+        return self
 
     @model_validator(mode="after")
     def _contact_below_safety_limit(self) -> Config:

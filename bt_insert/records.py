@@ -11,8 +11,10 @@ class YawHypothesis:
     """One candidate yaw for inserting the peg into a hole.
 
     Attributes:
-        rotation_deg: Rotation of the canonical crop (0, 90, 180 or 270).
-        image_angle_deg: Angle in the image, theta + rotation, counter-clockwise on screen.
+        rotation_deg: Rotation of the canonical crop (0, 90, 180 or 270 with the ``rect4``
+            candidates, multiples of 30 with ``fine``).
+        image_angle_deg: Angle in the image, theta + rotation (+ the scorer's residual
+            angle with ``fine`` candidates), counter-clockwise on screen.
         world_yaw: Tool yaw in the world frame that aligns the peg, radians.
         yes: The scorer's answer for this rotation.
         probability: Its probability.

@@ -20,6 +20,10 @@ from bt_insert.scoring.ranking import rank
 from bt_insert.views import ViewPair
 
 ROTATIONS_DEG = (0, 90, 180, 270)
+FINE_ROTATIONS_DEG = tuple(range(0, 360, 30))
+"""Rotations of the ``fine`` yaw candidates: twelve, 30 degrees apart."""
+DUPLICATE_YAW_DEG = 10.0
+"""A refined hypothesis this close to a better-ranked one is the same yaw and is dropped."""
 
 
 class RankHoles(WorkerBehaviour[list[Answer]]):
@@ -56,6 +60,8 @@ def hypotheses_from_ranking(
     order: Sequence[int],
     to_world_yaw: Callable[[float], float],
     count: int,
+    rotations_deg: Sequence[int] = ROTATIONS_DEG,
+    refine: bool = False,
 ) -> list[YawHypothesis]:
     """Turns ranked rotation answers into yaw hypotheses.
 
@@ -64,20 +70,36 @@ def hypotheses_from_ranking(
     :func:`bt_insert.perception.yaw.four_rotations`). If that view matches the peg held at
     tool yaw 0, the hole's peg-aligned axis is at image angle ``phi = theta + r``.
 
+    With ``refine`` (the ``fine`` candidates), a scorer that measured the further turn the
+    peg needs (:attr:`Answer.angle_deg`) moves the hypothesis to ``theta + r + angle``, off
+    the rectangle's grid; neighbouring rotations then often refine to the same yaw, so a
+    hypothesis within :data:`DUPLICATE_YAW_DEG` of a better-ranked one is dropped and the
+    next in the ranking takes its place.
+
     Args:
         theta_deg: Minimum-area-rectangle angle of the hole, in [0, 90).
-        answers: Scorer answer per rotation in :data:`ROTATIONS_DEG` order.
+        answers: Scorer answer per rotation, in ``rotations_deg`` order.
         order: Rotation indices, best first.
         to_world_yaw: Maps an image angle in degrees to a world tool yaw in radians.
         count: How many hypotheses to keep (N_SE2).
+        rotations_deg: The rotation of each answer's view.
+        refine: Add each answer's residual angle and drop duplicates.
 
     Returns:
         Hypotheses, best first.
     """
-    hypotheses = []
-    for index in order[:count]:
-        rotation = ROTATIONS_DEG[index]
-        image_angle = (theta_deg + rotation) % 360.0
+    hypotheses: list[YawHypothesis] = []
+    for index in order:
+        if len(hypotheses) == count:
+            break
+        rotation = rotations_deg[index]
+        residual = answers[index].angle_deg if refine else None
+        image_angle = (theta_deg + rotation + (residual or 0.0)) % 360.0
+        if refine and any(
+            abs((image_angle - h.image_angle_deg + 180.0) % 360.0 - 180.0) < DUPLICATE_YAW_DEG
+            for h in hypotheses
+        ):
+            continue
         hypotheses.append(
             YawHypothesis(
                 rotation_deg=rotation,
@@ -91,7 +113,11 @@ def hypotheses_from_ranking(
 
 
 class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
-    """Ranks the four rotations of the canonical crop of the hole of a given rank.
+    """Ranks the rotations of the canonical crop of the hole of a given rank.
+
+    ``scoring.yaw_candidates`` chooses them: ``rect4``, the paper's four rotations of the
+    minimum-area rectangle, or ``fine``, twelve rotations 30 degrees apart refined by the
+    scorer's residual angle (see :func:`hypotheses_from_ranking`).
 
     Args:
         hole_rank: Rank of the hole in the hole ranking (0 = best).
@@ -119,6 +145,8 @@ class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
         candidate = self.board.candidates[index]
         peg, scorer = self.board.peg_views, self.context.scorer
         count = self.context.config.insertion.n_se2
+        fine = self.context.config.scoring.yaw_candidates == "fine"
+        rotations_deg = FINE_ROTATIONS_DEG if fine else ROTATIONS_DEG
 
         cross = views.cross
         mask, pose, intrinsics = cross.mask, cross.T_world_camera, cross.intrinsics
@@ -128,15 +156,22 @@ class EstimateYaw(WorkerBehaviour[list[YawHypothesis]]):
 
         def job() -> list[YawHypothesis]:
             theta = min_area_rect_theta(mask)
-            canonical = canonical_hole_view(cross, theta)
-            rotations = [ViewPair(view, views.angled) for view in four_rotations(canonical)]
+            if fine:
+                # Each turn cut from the source crop: turning the canonical crop again
+                # would bring its empty corners into view.
+                turned = [canonical_hole_view(cross, theta + r) for r in rotations_deg]
+            else:
+                turned = four_rotations(canonical_hole_view(cross, theta))
+            rotations = [ViewPair(view, views.angled) for view in turned]
             answers = list(scorer.score_rotations(peg, rotations))
             center = _mask_centre(mask)
 
             def to_world(angle_deg: float) -> float:
                 return image_angle_to_world_yaw(angle_deg, pose, center, intrinsics, plane_z)
 
-            return hypotheses_from_ranking(theta, answers, rank(answers), to_world, count)
+            return hypotheses_from_ranking(
+                theta, answers, rank(answers), to_world, count, rotations_deg, refine=fine
+            )
 
         return job
 

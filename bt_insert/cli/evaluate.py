@@ -1,4 +1,4 @@
-"""``bt-insert eval``: the matching benchmark, the end-to-end evaluation, the fault campaign."""
+"""``bt-insert eval``: the matching benchmark, the end-to-end evaluation and the retry study."""
 
 from __future__ import annotations
 
@@ -109,41 +109,60 @@ def cmd_eval_e2e(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_eval_faults(args: argparse.Namespace) -> int:
-    """``bt-insert eval faults``: seeded episodes with injected faults, judged."""
-    from bt_insert.config import load_config
-    from bt_insert.eval.faults import format_table, run_campaign
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        message = f"expected comma-separated numbers, got {text!r}"
+        raise argparse.ArgumentTypeError(message) from None
 
-    with backend_from_args(args) as backend:
-        results, files = run_campaign(
-            Path(args.out),
-            episodes=args.episodes,
-            seed=args.seed,
-            scene=args.scene,
-            pegs=args.peg,
-            kinds=args.kind,
-            backend=backend,
-            base=load_config(args.config),
-            max_onset_s=args.max_onset,
-        )
-    print(format_table(results))
+
+def _ints(text: str) -> list[int]:
+    try:
+        return [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        message = f"expected comma-separated integers, got {text!r}"
+        raise argparse.ArgumentTypeError(message) from None
+
+
+def cmd_eval_sweep(args: argparse.Namespace) -> int:
+    """``bt-insert eval sweep``: e2e over scorer accuracy and retry depth."""
+    from bt_insert.config import load_config, with_overrides
+    from bt_insert.eval.sweep import format_sweep, run_sweep
+
+    base = load_config(args.config)
+    overrides: dict[str, object] = {}
+    if args.inner is not None:
+        overrides["scoring.surrogate.inner"] = args.inner
+    if args.yaw_candidates is not None:
+        overrides["scoring.yaw_candidates"] = args.yaw_candidates
+    if overrides:
+        base = with_overrides(base, overrides, source="eval sweep")
+    results, files = run_sweep(
+        Path(args.out),
+        scene=args.scene,
+        placements=args.placements,
+        seed=args.seed,
+        accuracies=args.accuracy,
+        flip_rates=args.flip_rate,
+        n_ids=args.n_id,
+        n_se2s=args.n_se2,
+        workers=args.workers,
+        pegs=args.peg,
+        base=base,
+        preset=args.preset,
+    )
+    print(format_sweep(results))
     for role, path in files.items():
         print(f"{role}: {path}")
     if results["stopped"] is not None:
         print(f"stopped by {results['stopped']}: results.json holds the episodes run so far")
         return int(Outcome.TERMINATED if results["stopped"] == "SIGTERM" else Outcome.INTERRUPTED)
-    totals = results["totals"]
-    clean = not (
-        totals["uncaught"]
-        or totals["false_success"]
-        or totals["missing_files"]
-        or totals["inconsistent_exit"]
-    )
-    return 0 if clean else int(Outcome.NOT_INSERTED)
+    return 0
 
 
 def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Adds ``eval matching``, ``eval e2e`` and ``eval faults`` to the command line.
+    """Adds ``eval matching``, ``eval e2e`` and ``eval sweep`` to the command line.
 
     Args:
         commands: The sub-parsers of ``bt-insert``.
@@ -218,45 +237,76 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     e2e.add_argument("--config", default=None, help="configuration YAML to start from")
     e2e.add_argument("--out", default="eval-e2e", help="output folder")
     e2e.set_defaults(handler=cmd_eval_e2e)
-    from bt_insert.config import FAULT_KINDS
+    from bt_insert.eval.sweep import (
+        DEFAULT_ACCURACIES,
+        DEFAULT_FLIP_RATES,
+        DEFAULT_N_ID,
+        DEFAULT_N_SE2,
+    )
 
-    faults = add_verb(
+    sweep = add_verb(
         evaluate,
-        "faults",
-        "fault campaign: injected faults judged against the truth",
-        "Runs seeded episodes on the simulated cell, each with one fault drawn from "
-        "sim.faults' kinds (CAN, wrench, MELFA link, camera, scorer, background jobs), and "
-        "checks every episode against the simulator's truth: uncaught exceptions, false "
-        "successes, missing files, the exit code against the fault's documented outcome, "
-        "the stop ramp and force excursions. Exits 1 when any episode fails a check.",
+        "sweep",
+        "the retry study: e2e over scorer accuracy and retry depth",
+        "Runs eval e2e with the surrogate scorer for every combination of identification "
+        "accuracy, yaw-flip rate, N_ID and N_SE2, and draws success against accuracy beside "
+        "an independent-failure model and the paper's 33/60 and 53/60. results.json is "
+        "rewritten after every episode.",
         [
-            "bt-insert eval faults --episodes 200 --workers 2 --out faults",
-            "bt-insert eval faults --kind can_drop --kind melfa_lost --episodes 20",
+            "bt-insert eval sweep --placements 12 --out sweep",
+            "bt-insert eval sweep --accuracy 0.6,0.9,1 --flip-rate 0.24 --n-id 1,2 --n-se2 1,2",
         ],
     )
-    faults.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
-    faults.add_argument("--seed", type=int, default=0, help="campaign seed")
-    faults.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
-    faults.add_argument(
-        "--peg", action="append", default=None, help="peg to draw from (repeatable; default: all)"
+    sweep.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
+    sweep.add_argument(
+        "--placements", type=int, default=12, help="random plate placements per cell (default 12)"
     )
-    faults.add_argument(
-        "--kind",
-        action="append",
-        choices=tuple(FAULT_KINDS),
+    sweep.add_argument("--seed", type=int, default=0, help="seed of the first placement")
+    sweep.add_argument(
+        "--peg", action="append", default=None, help="peg to hold (repeatable; default: all)"
+    )
+    sweep.add_argument(
+        "--accuracy",
+        type=_floats,
+        default=list(DEFAULT_ACCURACIES),
+        help="identification accuracies, comma-separated (default 0.6,0.75,37/41,1)",
+    )
+    sweep.add_argument(
+        "--flip-rate",
+        type=_floats,
+        default=list(DEFAULT_FLIP_RATES),
+        help="yaw-flip rates of keyed shapes, comma-separated (default 0,10/41)",
+    )
+    sweep.add_argument(
+        "--n-id", type=_ints, default=list(DEFAULT_N_ID), help="N_ID values (default 1,2,3)"
+    )
+    sweep.add_argument(
+        "--n-se2",
+        type=_ints,
+        default=list(DEFAULT_N_SE2),
+        help="N_SE2 values (default 1,2,3,4; above 4 needs --yaw-candidates fine)",
+    )
+    sweep.add_argument(
+        "--inner",
+        choices=("default", "vlm", "remote"),
         default=None,
-        metavar="KIND",
-        help="fault kind to draw from (repeatable; default: all): " + ", ".join(FAULT_KINDS),
+        help="scorer the surrogate takes as right (default: the configuration's, geometric)",
     )
-    faults.add_argument(
-        "--max-onset",
-        type=float,
-        default=20.0,
-        help="latest fault onset drawn, simulated seconds (default 20)",
+    sweep.add_argument(
+        "--yaw-candidates",
+        choices=("rect4", "fine"),
+        default=None,
+        help="yaw hypotheses (default: the configuration's)",
     )
-    add_backend_arguments(faults)
-    faults.add_argument(
-        "--config", default=None, help="configuration YAML to start from (its sim.faults stay)"
+    sweep.add_argument(
+        "--preset",
+        choices=SIM_PRESETS,
+        default=None,
+        help="error preset of the simulated cell (default: the configuration's, realistic)",
     )
-    faults.add_argument("--out", default="eval-faults", help="output folder")
-    faults.set_defaults(handler=cmd_eval_faults)
+    sweep.add_argument(
+        "--workers", type=int, default=1, help="episodes run side by side in processes"
+    )
+    sweep.add_argument("--config", default=None, help="configuration YAML to start from")
+    sweep.add_argument("--out", default="eval-sweep", help="output folder")
+    sweep.set_defaults(handler=cmd_eval_sweep)

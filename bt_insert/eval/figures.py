@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -262,6 +262,152 @@ def plot_error_budget(samples: Mapping[str, Sequence[float]], path: Path) -> Pat
             f"max {values.max():.2f} (n={values.size})",
             fontsize=7,
         )
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    return path
+
+
+CAUSE_COLOURS = (
+    "#762a83",
+    "#d6604d",
+    "#f4a582",
+    "#fddbc7",
+    "#92c5de",
+    "#4393c3",
+    "#b2182b",
+    "#bababa",
+    "#404040",
+)
+"""One colour per failure cause, in :data:`bt_insert.eval.e2e.CAUSES` order."""
+
+
+def plot_failure_stacks(
+    breakdown: Mapping[str, Mapping[str, int]], causes: Sequence[str], path: Path
+) -> Path:
+    """One stacked bar of failure causes per series (the paper's failure-breakdown figure).
+
+    Args:
+        breakdown: Series label (a sweep cell and retry depth) to counts by cause.
+        causes: Causes in stacking order.
+        path: PNG file to write.
+
+    Returns:
+        ``path``.
+    """
+    labels = list(breakdown)
+    figure = Figure(figsize=(2.5 + 0.35 * max(len(labels), 4), 4.6), dpi=110)
+    axes = figure.add_subplot()
+    bottom = np.zeros(len(labels))
+    for c, cause in enumerate(causes):
+        counts = np.array([breakdown[label].get(cause, 0) for label in labels], dtype=float)
+        if counts.any():
+            axes.bar(
+                range(len(labels)),
+                counts,
+                0.8,
+                bottom=bottom,
+                label=cause,
+                color=CAUSE_COLOURS[c % len(CAUSE_COLOURS)],
+            )
+        bottom += counts
+    axes.set_xticks(list(range(len(labels))))
+    axes.set_xticklabels(labels, rotation=70, ha="right", fontsize=6)
+    axes.set_ylim(0, max(1.0, float(bottom.max(initial=0.0))) * 1.15)
+    axes.set_ylabel("failed episodes")
+    axes.set_title("failure causes (first attempt and after retries)", fontsize=9)
+    axes.legend(fontsize=7, ncols=3)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    return path
+
+
+def plot_sweep(results: Mapping[str, Any], path: Path) -> Path:
+    """Success against identification accuracy: one panel per yaw-flip rate.
+
+    In each panel, one colour per retry depth ``(N_ID, N_SE2)``: the measured success with
+    retries (solid, markers) and the independent-failure model's prediction (dashed); in
+    black the first attempt, measured (solid, the mean over the depths, which do not
+    change it) and modelled (dashed); stars mark the paper's 33/60 and 53/60 at its
+    accuracy.
+
+    Args:
+        results: A sweep's ``results.json`` content.
+        path: PNG file to write.
+
+    Returns:
+        ``path``.
+    """
+    cells = list(results["cells"])
+    flips = sorted({c["scoring.surrogate.yaw_flip_rate"] for c in cells})
+    depths = sorted({(c["insertion.n_id"], c["insertion.n_se2"]) for c in cells})
+    figure = Figure(figsize=(1.0 + 4.4 * max(len(flips), 1), 4.2), dpi=110)
+    colours = [
+        "#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02",
+        "#a6761d", "#1f78b4", "#b15928", "#6a3d9a", "#33a02c", "#fb9a99",
+    ]  # fmt: skip
+    paper = results["paper"]
+    for p, flip in enumerate(flips or [0.0]):
+        axes = figure.add_subplot(1, max(len(flips), 1), p + 1)
+        panel = [c for c in cells if c["scoring.surrogate.yaw_flip_rate"] == flip]
+        firsts: dict[float, list[tuple[float, float | None]]] = {}
+        for d, depth in enumerate(depths):
+            line = sorted(
+                (c for c in panel if (c["insertion.n_id"], c["insertion.n_se2"]) == depth),
+                key=lambda c: c["scoring.surrogate.identification_accuracy"],
+            )
+            if not line:
+                continue
+            x = [c["scoring.surrogate.identification_accuracy"] for c in line]
+            colour = colours[d % len(colours)]
+            axes.plot(
+                x,
+                [c["with_retries_rate"] for c in line],
+                "-o",
+                color=colour,
+                markersize=3,
+                label=f"N_ID={depth[0]}, N_SE2={depth[1]}",
+            )
+            model = [c["independent_model"]["with_retries_rate"] for c in line]
+            axes.plot(x, [np.nan if m is None else m for m in model], "--", color=colour)
+            for c in line:
+                firsts.setdefault(c["scoring.surrogate.identification_accuracy"], []).append(
+                    (c["first_attempt_rate"], c["independent_model"]["first_attempt_rate"])
+                )
+        xs = sorted(firsts)
+        axes.plot(
+            xs,
+            [float(np.mean([m for m, _ in firsts[x]])) for x in xs],
+            "-s",
+            color="black",
+            markersize=3,
+            label="first attempt",
+        )
+        axes.plot(
+            xs,
+            [float(np.mean([np.nan if m is None else m for _, m in firsts[x]])) for x in xs],
+            "--",
+            color="black",
+            label="independent-failure model (dashed)",
+        )
+        accuracy = paper["identification_accuracy"]
+        for (k, n), label in (
+            (paper["first_attempt"], "paper, first attempt"),
+            (paper["with_retries"], "paper, N_ID = N_SE2 = 2"),
+        ):
+            axes.plot([accuracy], [k / n], "*", markersize=11, label=f"{label} ({k}/{n})")
+        axes.set_xlabel("surrogate identification accuracy")
+        axes.set_ylabel("end-to-end success")
+        axes.set_ylim(0, 1.05)
+        axes.set_title(f"yaw-flip rate {flip:.2f}", fontsize=9)
+        axes.grid(alpha=0.3)
+        axes.legend(fontsize=6, loc="lower right")
+    figure.suptitle(
+        f"retry study, {results['scene']}, {results['placements']} placements, "
+        f"preset {results['preset']}, yaw candidates {results['yaw_candidates']}",
+        fontsize=9,
+    )
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path)

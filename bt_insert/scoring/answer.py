@@ -19,14 +19,20 @@ class Answer:
         yes: True for Yes, False for No.
         probability: Probability of the answer given (of Yes when ``yes``, of No otherwise),
             in [0, 1].
+        angle_deg: For a rotation query, the further turn (degrees, counter-clockwise on
+            screen) the scorer found the peg needs to fit the view as shown; None when the
+            scorer does not measure one (a VLM answers Yes or No only).
     """
 
     yes: bool
     probability: float
+    angle_deg: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.probability) and 0.0 <= self.probability <= 1.0):
             raise InputError(f"Answer: probability must be in [0, 1], got {self.probability}")
+        if self.angle_deg is not None and not math.isfinite(self.angle_deg):
+            raise InputError(f"Answer: angle_deg must be finite, got {self.angle_deg}")
 
 
 class Scorer(Protocol):

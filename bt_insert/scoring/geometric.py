@@ -448,7 +448,8 @@ class GeometricScorer:
             rotations: Rotated canonical hole crops (cross views) with the hole's angled view.
 
         Returns:
-            One answer per rotation.
+            One answer per rotation, each with the residual angle of its best fit
+            (``angle_deg``), which the ``fine`` yaw candidates add to the hypothesis.
 
         Raises:
             InputError: If no peg cross-section can be found in the peg's cross view.
@@ -457,10 +458,11 @@ class GeometricScorer:
         step = min(self.rotation_step_deg, max(limit, 1e-9))
         near_zero = np.arange(-limit, limit + 1e-9, step) if limit > 0 else np.zeros(1)
         sigma = self.misalignment_sigma_deg
-        return [
-            self._answer(self.fit(peg.cross, rotation.cross, near_zero, sigma).score)
-            for rotation in rotations
-        ]
+        answers = []
+        for rotation in rotations:
+            fit = self.fit(peg.cross, rotation.cross, near_zero, sigma)
+            answers.append(self._answer(fit.score, fit.angle_deg))
+        return answers
 
     def silhouettes(self, peg: View, hole: View) -> tuple[Silhouette, Silhouette]:
         """Extracts both silhouettes on the common grid, the peg un-mirrored.
@@ -576,12 +578,12 @@ class GeometricScorer:
         """
         return 1.0 / (1.0 + math.exp(-(score - self.yes_threshold) / self.temperature))
 
-    def _answer(self, score: float) -> Answer:
+    def _answer(self, score: float, angle_deg: float | None = None) -> Answer:
         p_yes = self.probability_of_yes(score)
         return (
-            Answer(yes=True, probability=p_yes)
+            Answer(yes=True, probability=p_yes, angle_deg=angle_deg)
             if p_yes >= 0.5
-            else Answer(yes=False, probability=1.0 - p_yes)
+            else Answer(yes=False, probability=1.0 - p_yes, angle_deg=angle_deg)
         )
 
 

@@ -100,7 +100,7 @@ def shows_neighbour(view: View) -> bool:
     deeper = valid & (depth > surface + _BELOW_PLATE_MM) & ~own
     count, _, stats, _ = cv2.connectedComponentsWithStats(deeper.astype(np.uint8))
     largest = int(stats[1:, cv2.CC_STAT_AREA].max()) if count > 1 else 0
-    return largest >= 0.25 * np.count_nonzero(view.mask)
+    return bool(largest >= 0.25 * np.count_nonzero(view.mask))
 
 
 def similarity(a: tuple[float, float] | None, b: tuple[float, float] | None) -> float:
@@ -142,18 +142,21 @@ def confusion_weights(holes: Sequence[ViewPair], best: int) -> NDArray[np.float6
     return weights / total if total > 0 else weights
 
 
-def wrong_answer(displaced: Answer, u: float) -> Answer:
+def wrong_answer(displaced: Answer, own: Answer, u: float) -> Answer:
     """A confident Yes that outranks the answer it displaces.
 
     Args:
         displaced: The answer that was first.
+        own: The inner scorer's answer for the candidate that now comes first (its
+            residual angle is kept).
         u: A uniform draw in [0, 1).
 
     Returns:
         Yes with a probability between the displaced one's p(Yes) (at least 0.5) and 1.
     """
     floor = displaced.probability if displaced.yes else 0.5
-    return Answer(yes=True, probability=min(0.999, floor + (1.0 - floor) * (0.05 + 0.9 * u)))
+    p = floor + (1.0 - floor) * (0.05 + 0.9 * u)
+    return Answer(yes=True, probability=p, angle_deg=own.angle_deg)
 
 
 class SurrogateScorer:
@@ -221,7 +224,7 @@ class SurrogateScorer:
             return answers
         confuser = int(np.searchsorted(np.cumsum(weights), pick * weights.sum(), side="right"))
         confuser = min(confuser, len(answers) - 1)
-        answers[confuser] = wrong_answer(answers[best], float(level))
+        answers[confuser] = wrong_answer(answers[best], answers[confuser], float(level))
         return answers
 
     def score_rotations(self, peg: ViewPair, rotations: Sequence[ViewPair]) -> list[Answer]:
@@ -249,7 +252,7 @@ class SurrogateScorer:
         partner = (best + n // 2) % n
         if _p_yes(answers[partner]) >= _p_yes(answers[best]) - SYMMETRY_TOLERANCE:
             return answers  # symmetric under half a turn: a flip is no error
-        answers[partner] = wrong_answer(answers[best], float(level))
+        answers[partner] = wrong_answer(answers[best], answers[partner], float(level))
         return answers
 
 
