@@ -95,7 +95,7 @@ def test_containment_of_polygons() -> None:
 
 
 def test_builtin_scenes_load_with_their_hole_counts() -> None:
-    counts = {"nuc-backpanel": 5, "printed": 8, "puzzle": 14}
+    counts = {"nuc-backpanel": 5, "printed": 9, "puzzle": 15}
     assert set(counts) <= set(builtin_scene_names())
     for name, count in counts.items():
         scene = load_scene(name, seed=3)
@@ -125,6 +125,7 @@ def test_symmetry_is_derived_from_the_shape(nuc) -> None:
     assert printed["hexagon"] == pytest.approx(math.pi / 3)
     assert printed["l-shape"] == pytest.approx(2 * math.pi)
     assert printed["circle"] == 0.0
+    assert printed["keyed-disc"] == pytest.approx(2 * math.pi)  # one notch: one mating yaw
 
 
 def test_outlines_are_centred_on_their_centroid(nuc) -> None:

@@ -1,6 +1,7 @@
-# Eight simple 3D-printed peg/hole pairs (the paper's "3D print" set), 16-22 mm across.
+# Eight simple 3D-printed peg/hole pairs (the paper's "3D print" set), 16-22 mm across, and
+# a ninth keyed off the rectangle grid.
 name: printed
-description: eight simple 3D-printed shapes on a raised plate
+description: eight simple 3D-printed shapes and a keyed disc on a raised plate
 table_z_mm: 0.0
 plate:
   size_mm: [200.0, 100.0]
@@ -52,6 +53,18 @@ holes:
     at: [67.5, -22.5]
     depth_mm: 12.0
     outline: {circle: 18.0}
+  # Keyed off the rectangle grid: the notch lies 35 degrees from the disc's own x axis, so
+  # the minimum-area rectangle (aligned with the notch) puts every 90-degree hypothesis
+  # 35 degrees or more from the mating yaw.
+  - name: keyed-disc
+    at: [0.0, 0.0]
+    depth_mm: 12.0
+    outline: {circle: 16.0}
+    features:
+      - name: key
+        kind: slot
+        depth_mm: 12.0
+        outline: {rect: [4.0, 3.0], rotate_deg: 35.0, at: [6.96, 4.88]}
 clutter:
   - name: spool
     outline: {circle: 50.0}

@@ -1,7 +1,8 @@
-# Fourteen toy-puzzle silhouettes (the paper's toy puzzle set), 17-33 mm across.
+# Fourteen toy-puzzle silhouettes (the paper's toy puzzle set), 17-33 mm across, and a
+# fifteenth whose axes lie off its mating yaw's grid.
 # Outlines were traced as polygons (mm); the loader centres each on its area centroid.
 name: puzzle
-description: fourteen toy-puzzle silhouettes on a raised board
+description: fourteen toy-puzzle silhouettes and an off-grid leaf on a raised board
 table_z_mm: 0.0
 plate:
   size_mm: [280.0, 170.0]
@@ -177,6 +178,14 @@ holes:
     depth_mm: 8.0
     outline:
       polygon: [[0.00, -17.00], [11.00, 2.00], [0.00, 14.00], [-11.00, 2.00]]
+  # Asymmetric and turned 25 degrees in its own frame: its rectangle axes are off the
+  # mating yaw's 90-degree grid.
+  - name: leaf
+    at: [100.0, -50.0]
+    depth_mm: 8.0
+    outline:
+      polygon: [[-15.50, -1.00], [-12.36, -1.91], [-10.52, -3.53], [-7.64, -4.64], [-4.02, -5.12], [-0.00, -5.00], [4.02, -4.39], [7.64, -3.45], [10.52, -2.34], [12.36, -1.18], [13.00, 0.00], [12.36, 1.77], [10.52, 3.52], [7.64, 5.18], [4.02, 6.58], [0.00, 7.50], [-4.02, 7.68], [-7.64, 6.96], [-10.52, 5.30], [-12.36, 2.87], [-15.50, 1.00], [-13.00, 0.00]]
+      rotate_deg: 25.0
 clutter:
   - name: box-lid
     outline: {rect: [80.0, 60.0]}
