@@ -22,8 +22,9 @@ from bt_insert.views import ViewPair
 ROTATIONS_DEG = (0, 90, 180, 270)
 FINE_ROTATIONS_DEG = tuple(range(0, 360, 30))
 """Rotations of the ``fine`` yaw candidates: twelve, 30 degrees apart."""
-DUPLICATE_YAW_DEG = 10.0
-"""A refined hypothesis this close to a better-ranked one is the same yaw and is dropped."""
+DUPLICATE_YAW_DEG = 15.0
+"""A refined hypothesis this close to a better-ranked one is the same yaw and is dropped:
+two rotations refined to within half a step of each other found the same fit."""
 
 
 class RankHoles(WorkerBehaviour[list[Answer]]):

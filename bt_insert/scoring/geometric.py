@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import cv2
@@ -49,6 +49,8 @@ FloatMap = NDArray[np.float32]
 Mirror = Literal["horizontal", "vertical", "none"]
 
 _NORMALISED_AREA_CELLS = 2000.0
+_ANGLE_REFINE_DEG = 6.0
+"""Half-width of the unweighted angle search around a weighted rotation fit."""
 """Outline area (grid cells) both views are scaled to when a view has no mm_per_px."""
 
 
@@ -536,7 +538,7 @@ class GeometricScorer:
         if tolerance_px > 0:
             reach = np.asarray(cv2.dilate(reach, disc(tolerance_px)), np.float32)
 
-        def evaluate(angle: float, dx: float, dy: float) -> Fit:
+        def evaluate(angle: float, dx: float, dy: float, weighted: bool = True) -> Fit:
             outline, fill = canvas.place_peg(angle, dx, dy)
             outline_iou = _soft_iou(outline, canvas.hole.outline)
             fill_iou = _soft_iou(fill, canvas.hole.fill) if compare_fill else outline_iou
@@ -545,7 +547,7 @@ class GeometricScorer:
                 float(material.sum()), 1e-9
             )
             score = 0.5 * (outline_iou + fill_iou) * math.exp(-self.collision_weight * collision)
-            if misalignment_sigma_deg is not None:
+            if weighted and misalignment_sigma_deg is not None:
                 score *= math.exp(-0.5 * (angle / misalignment_sigma_deg) ** 2)
             offset = (dx * self.grid_mm, dy * self.grid_mm)
             return Fit(score, outline_iou, fill_iou, collision, float(angle), offset)
@@ -565,6 +567,17 @@ class GeometricScorer:
                 for dy in np.linspace(-shift, shift, 3):
                     candidate = evaluate(angle, float(dx), float(dy))
                     best = candidate if candidate.score > best.score else best
+        if misalignment_sigma_deg is not None:
+            # The weight pulls the best angle towards zero, by degrees where the fit is
+            # flat (a round part keyed by a flat): the angle reported is the unweighted
+            # optimum near it, the score stays the weighted one.
+            dx, dy = (o / self.grid_mm for o in best.offset_mm)
+            near = [
+                evaluate(best.angle_deg + float(d), dx, dy, weighted=False)
+                for d in np.arange(-_ANGLE_REFINE_DEG, _ANGLE_REFINE_DEG + 1e-9, 0.5)
+            ]
+            unweighted = max(near, key=lambda f: f.score)
+            best = replace(best, angle_deg=unweighted.angle_deg)
         return best
 
     def probability_of_yes(self, score: float) -> float:

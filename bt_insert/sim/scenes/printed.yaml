@@ -53,18 +53,20 @@ holes:
     at: [67.5, -22.5]
     depth_mm: 12.0
     outline: {circle: 18.0}
-  # Keyed off the rectangle grid: the notch lies 35 degrees from the disc's own x axis, so
-  # the minimum-area rectangle (aligned with the notch) puts every 90-degree hypothesis
-  # 35 degrees or more from the mating yaw.
+  # Keyed off the rectangle grid: a round part keyed by a flat that lies 35 degrees from its
+  # own axes, so every 90-degree hypothesis of the minimum-area rectangle (aligned with the
+  # flat) misses the mating yaw by 35 degrees or more.
   - name: keyed-disc
     at: [0.0, 0.0]
     depth_mm: 12.0
-    outline: {circle: 16.0}
-    features:
-      - name: key
-        kind: slot
-        depth_mm: 12.0
-        outline: {rect: [4.0, 3.0], rotate_deg: 35.0, at: [6.96, 4.88]}
+    outline:
+      polygon: [[5.81, -5.50], [6.64, -4.46], [7.29, -3.30], [7.73, -2.05], [7.97, -0.74],
+                [7.98, 0.59], [7.77, 1.90], [7.35, 3.16], [6.72, 4.34], [5.91, 5.39],
+                [4.94, 6.29], [3.83, 7.02], [2.61, 7.56], [1.32, 7.89], [0.00, 8.00],
+                [-1.32, 7.89], [-2.61, 7.56], [-3.83, 7.02], [-4.94, 6.29], [-5.91, 5.39],
+                [-6.72, 4.34], [-7.35, 3.16], [-7.77, 1.90], [-7.98, 0.59], [-7.97, -0.74],
+                [-7.73, -2.05], [-7.29, -3.30], [-6.64, -4.46], [-5.81, -5.50]]
+      rotate_deg: 35.0
 clutter:
   - name: spool
     outline: {circle: 50.0}
