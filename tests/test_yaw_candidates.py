@@ -35,6 +35,12 @@ def test_fine_hypotheses_add_the_residual_and_drop_duplicates() -> None:
     )
     assert [h.image_angle_deg for h in hypotheses] == pytest.approx([36.0, 218.0])
     assert [h.rotation_deg for h in hypotheses] == [30, 210]
+    # Refined to within a few degrees of the rectangle's grid: taken on it.
+    near_grid = [Answer(True, 0.9, angle_deg=-2.5), *answers[1:]]
+    snapped = hypotheses_from_ranking(
+        10.0, near_grid, [0, 1], math.radians, 2, FINE_ROTATIONS_DEG, refine=True
+    )
+    assert [h.image_angle_deg for h in snapped] == pytest.approx([10.0, 36.0])
     # The paper's rule: the rotation alone, the residual ignored.
     rect = hypotheses_from_ranking(10.0, answers[:4], [1, 2], math.radians, 2)
     assert [h.image_angle_deg for h in rect] == pytest.approx([100.0, 190.0])

@@ -25,6 +25,9 @@ FINE_ROTATIONS_DEG = tuple(range(0, 360, 30))
 DUPLICATE_YAW_DEG = 15.0
 """A refined hypothesis this close to a better-ranked one is the same yaw and is dropped:
 two rotations refined to within half a step of each other found the same fit."""
+GRID_SNAP_DEG = 4.0
+"""A refined yaw this close to the rectangle's grid is taken on it: the rectangle's angle
+(edge fits on the whole outline) is more precise than the scorer's residual."""
 
 
 class RankHoles(WorkerBehaviour[list[Answer]]):
@@ -75,7 +78,8 @@ def hypotheses_from_ranking(
     peg needs (:attr:`Answer.angle_deg`) moves the hypothesis to ``theta + r + angle``, off
     the rectangle's grid; neighbouring rotations then often refine to the same yaw, so a
     hypothesis within :data:`DUPLICATE_YAW_DEG` of a better-ranked one is dropped and the
-    next in the ranking takes its place.
+    next in the ranking takes its place. A refined yaw within :data:`GRID_SNAP_DEG` of the
+    rectangle's grid (``theta + k * 90``) is put on it.
 
     Args:
         theta_deg: Minimum-area-rectangle angle of the hole, in [0, 90).
@@ -96,6 +100,9 @@ def hypotheses_from_ranking(
         rotation = rotations_deg[index]
         residual = answers[index].angle_deg if refine else None
         image_angle = (theta_deg + rotation + (residual or 0.0)) % 360.0
+        off_grid = (image_angle - theta_deg + 45.0) % 90.0 - 45.0
+        if abs(off_grid) < GRID_SNAP_DEG:
+            image_angle = (image_angle - off_grid) % 360.0
         if refine and any(
             abs((image_angle - h.image_angle_deg + 180.0) % 360.0 - 180.0) < DUPLICATE_YAW_DEG
             for h in hypotheses
