@@ -103,10 +103,7 @@ def cmd_eval_e2e(args: argparse.Namespace) -> int:
     print(format_report(results))
     for role, path in files.items():
         print(f"{role}: {path}")
-    if results["stopped"] is not None:
-        print(f"stopped by {results['stopped']}: results.json holds the episodes run so far")
-        return int(Outcome.TERMINATED if results["stopped"] == "SIGTERM" else Outcome.INTERRUPTED)
-    return 0
+    return _stopped_exit_code(results)
 
 
 def _floats(text: str) -> list[float]:
@@ -138,27 +135,25 @@ def cmd_eval_sweep(args: argparse.Namespace) -> int:
         overrides["scoring.yaw_candidates"] = args.yaw_candidates
     if overrides:
         base = with_overrides(base, overrides, source="eval sweep")
-    results, files = run_sweep(
-        Path(args.out),
-        scene=args.scene,
-        placements=args.placements,
-        seed=args.seed,
-        accuracies=args.accuracy,
-        flip_rates=args.flip_rate,
-        n_ids=args.n_id,
-        n_se2s=args.n_se2,
-        workers=args.workers,
-        pegs=args.peg,
-        base=base,
-        preset=args.preset,
-    )
+    with backend_from_args(args) as backend:
+        results, files = run_sweep(
+            Path(args.out),
+            scene=args.scene,
+            placements=args.placements,
+            seed=args.seed,
+            accuracies=args.accuracy,
+            flip_rates=args.flip_rate,
+            n_ids=args.n_id,
+            n_se2s=args.n_se2,
+            backend=backend,
+            pegs=args.peg,
+            base=base,
+            preset=args.preset,
+        )
     print(format_sweep(results))
     for role, path in files.items():
         print(f"{role}: {path}")
-    if results["stopped"] is not None:
-        print(f"stopped by {results['stopped']}: results.json holds the episodes run so far")
-        return int(Outcome.TERMINATED if results["stopped"] == "SIGTERM" else Outcome.INTERRUPTED)
-    return 0
+    return _stopped_exit_code(results)
 
 
 def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -167,7 +162,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     Args:
         commands: The sub-parsers of ``bt-insert``.
     """
-    from bt_insert.config import SCORERS, SIM_PRESETS
+    from bt_insert.config import SCORERS
 
     evaluate = commands.add_parser(
         "eval", help="benchmarks: matching tables, end-to-end"
@@ -213,29 +208,14 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
             "bt-insert eval e2e --backend ray --address auto --placements 100",
         ],
     )
-    e2e.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
-    e2e.add_argument(
-        "--placements", type=int, default=12, help="random plate placements (default 12)"
-    )
-    e2e.add_argument("--seed", type=int, default=0, help="seed of the first placement")
-    e2e.add_argument(
-        "--peg", action="append", default=None, help="peg to hold (repeatable; default: all)"
-    )
+    _add_episode_options(e2e, "eval-e2e")
     e2e.add_argument(
         "--scorer",
         choices=SCORERS,
         default="default",
         help="scorer (default: the geometric one)",
     )
-    e2e.add_argument(
-        "--preset",
-        choices=SIM_PRESETS,
-        default=None,
-        help="error preset of the simulated cell (default: the configuration's, realistic)",
-    )
     add_backend_arguments(e2e)
-    e2e.add_argument("--config", default=None, help="configuration YAML to start from")
-    e2e.add_argument("--out", default="eval-e2e", help="output folder")
     e2e.set_defaults(handler=cmd_eval_e2e)
     from bt_insert.eval.sweep import (
         DEFAULT_ACCURACIES,
@@ -257,14 +237,8 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
             "bt-insert eval sweep --accuracy 0.6,0.9,1 --flip-rate 0.24 --n-id 1,2 --n-se2 1,2",
         ],
     )
-    sweep.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
-    sweep.add_argument(
-        "--placements", type=int, default=12, help="random plate placements per cell (default 12)"
-    )
-    sweep.add_argument("--seed", type=int, default=0, help="seed of the first placement")
-    sweep.add_argument(
-        "--peg", action="append", default=None, help="peg to hold (repeatable; default: all)"
-    )
+    _add_episode_options(sweep, "eval-sweep")
+    add_backend_arguments(sweep)
     sweep.add_argument(
         "--accuracy",
         type=_floats,
@@ -298,15 +272,34 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         default=None,
         help="yaw hypotheses (default: the configuration's)",
     )
-    sweep.add_argument(
+    sweep.set_defaults(handler=cmd_eval_sweep)
+
+
+def _add_episode_options(parser: argparse.ArgumentParser, out_default: str) -> None:
+    """The options of every evaluation that runs episodes on the simulated cell."""
+    from bt_insert.config import SIM_PRESETS
+
+    parser.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
+    parser.add_argument(
+        "--placements", type=int, default=12, help="random plate placements (default 12)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first placement")
+    parser.add_argument(
+        "--peg", action="append", default=None, help="peg to hold (repeatable; default: all)"
+    )
+    parser.add_argument(
         "--preset",
         choices=SIM_PRESETS,
         default=None,
         help="error preset of the simulated cell (default: the configuration's, realistic)",
     )
-    sweep.add_argument(
-        "--workers", type=int, default=1, help="episodes run side by side in processes"
-    )
-    sweep.add_argument("--config", default=None, help="configuration YAML to start from")
-    sweep.add_argument("--out", default="eval-sweep", help="output folder")
-    sweep.set_defaults(handler=cmd_eval_sweep)
+    parser.add_argument("--config", default=None, help="configuration YAML to start from")
+    parser.add_argument("--out", default=out_default, help="output folder")
+
+
+def _stopped_exit_code(results: dict[str, object]) -> int:
+    """0, or the exit code of the signal that stopped an evaluation (saying what was kept)."""
+    if results["stopped"] is None:
+        return 0
+    print(f"stopped by {results['stopped']}: results.json holds the episodes run so far")
+    return int(Outcome.TERMINATED if results["stopped"] == "SIGTERM" else Outcome.INTERRUPTED)

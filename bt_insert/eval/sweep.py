@@ -40,6 +40,7 @@ from tqdm import tqdm
 
 from bt_insert.config import MAX_N_ID, SIM_PRESETS, Config, with_overrides
 from bt_insert.errors import InputError, Outcome
+from bt_insert.eval.backend import Backend, LocalBackend
 from bt_insert.eval.e2e import (
     CAUSES,
     EpisodeSpec,
@@ -276,6 +277,7 @@ def run_sweep(
     n_ids: Sequence[int] = DEFAULT_N_ID,
     n_se2s: Sequence[int] = DEFAULT_N_SE2,
     workers: int = 1,
+    backend: Backend | None = None,
     pegs: Sequence[str] | None = None,
     base: Config | None = None,
     preset: str | None = None,
@@ -292,7 +294,9 @@ def run_sweep(
         flip_rates: Yaw-flip rates of the surrogate.
         n_ids: Retry depths over holes.
         n_se2s: Retry depths over yaws.
-        workers: Processes running episodes side by side.
+        workers: Local processes running episodes side by side, when no backend is given.
+        backend: Where the episodes run (left open), as for ``eval e2e``; a local pool of
+            ``workers`` when None.
         pegs: Pegs to hold; every hole of the scene when None.
         base: Configuration to start from (``scoring.surrogate.inner`` names the scorer
             whose answers the surrogate takes as right); defaults when None.
@@ -309,6 +313,7 @@ def run_sweep(
 
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
+    backend = backend or LocalBackend(workers)
     if preset is not None and preset not in SIM_PRESETS:
         raise InputError(f"--preset: unknown preset {preset!r}, expected {', '.join(SIM_PRESETS)}")
     cells = sweep_cells(accuracies, flip_rates, n_ids, n_se2s)
@@ -364,7 +369,7 @@ def run_sweep(
             "cells_planned": len(cells),
             "stopped": stopped,
             "cells": entries,
-            "run": {"workers": workers, "wall_s": round(time.perf_counter() - wall0, 2)},
+            "run": {**backend.describe(), "wall_s": round(time.perf_counter() - wall0, 2)},
         }
         write_text(files["results"], json.dumps(results, indent=2))
         return results
@@ -382,7 +387,7 @@ def run_sweep(
             total=len(jobs), desc="sweep", unit="episode", file=sys.stderr, disable=not progress
         ) as bar,
     ):
-        signalled = run_episode_jobs(jobs, workers, record, bar, lambda: stopped is not None)
+        signalled = run_episode_jobs(jobs, backend, record, bar, lambda: stopped is not None)
         if signalled is not None and stopped is None:
             stopped = "SIGTERM" if signalled == Outcome.TERMINATED else "SIGINT"
         results = write()
