@@ -210,9 +210,10 @@ class ScoringConfig(Section):
     )
     variant: Literal["two", "cross", "angled", "three"] = "two"
     yaw_candidates: Literal["rect4", "fine"] = Field(
-        "rect4",
-        description="rect4 = the paper's four rotations of the minimum-area rectangle; "
-        "fine = twelve rotations 30 degrees apart, each refined by the scorer's residual angle",
+        "fine",
+        description="fine = twelve rotations 30 degrees apart, each refined by the scorer's "
+        "residual angle (measured closer on the built-in scenes); rect4 = the paper's four "
+        "rotations of the minimum-area rectangle",
     )
     geometric: GeometricConfig = GeometricConfig()
     surrogate: SurrogateConfig = SurrogateConfig()

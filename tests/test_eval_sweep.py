@@ -60,7 +60,16 @@ def test_axes_are_checked() -> None:
 
 def test_n_se2_beyond_the_candidates_is_bad_input_before_anything_runs(tmp_path: Path) -> None:
     code = main(
-        ["eval", "sweep", "--placements", "1", "--n-se2", "5", "--out", str(tmp_path / "s")]
+        [
+            "eval",
+            "sweep",
+            "--yaw-candidates",
+            "rect4",
+            "--n-se2",
+            "5",
+            "--out",
+            str(tmp_path / "s"),
+        ]
     )
     assert code == 2
     assert not (tmp_path / "s" / "results.json").exists()

@@ -48,8 +48,8 @@ def test_fine_hypotheses_add_the_residual_and_drop_duplicates() -> None:
 
 def test_more_than_four_yaws_need_the_fine_candidates() -> None:
     with pytest.raises(ConfigError, match=r"insertion\.n_se2 = 6 exceeds the 4 .*fine"):
-        sim_cell_config(insertion__n_se2=6)
-    assert sim_cell_config(insertion__n_se2=6, scoring__yaw_candidates="fine").insertion.n_se2 == 6
+        sim_cell_config(insertion__n_se2=6, scoring__yaw_candidates="rect4")
+    assert sim_cell_config(insertion__n_se2=6).insertion.n_se2 == 6  # fine, the default
     with pytest.raises(ConfigError, match=r"insertion\.n_se2"):
         sim_cell_config(insertion__n_se2=13, scoring__yaw_candidates="fine")
 

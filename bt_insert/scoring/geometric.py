@@ -577,7 +577,9 @@ class GeometricScorer:
                 for d in np.arange(-_ANGLE_REFINE_DEG, _ANGLE_REFINE_DEG + 1e-9, 0.5)
             ]
             unweighted = max(near, key=lambda f: f.score)
-            best = replace(best, angle_deg=unweighted.angle_deg)
+            # An optimum on the window's edge is no optimum near this fit: keep its angle.
+            if abs(unweighted.angle_deg - best.angle_deg) < _ANGLE_REFINE_DEG - 0.25:
+                best = replace(best, angle_deg=unweighted.angle_deg)
         return best
 
     def probability_of_yes(self, score: float) -> float:
