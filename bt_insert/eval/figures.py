@@ -402,7 +402,7 @@ def plot_sweep(results: Mapping[str, Any], path: Path) -> Path:
         axes.set_ylim(0, 1.05)
         axes.set_title(f"yaw-flip rate {flip:.2f}", fontsize=9)
         axes.grid(alpha=0.3)
-        axes.legend(fontsize=6, loc="lower right")
+        axes.legend(fontsize=6, loc="best")
     figure.suptitle(
         f"retry study, {results['scene']}, {results['placements']} placements, "
         f"preset {results['preset']}, yaw candidates {results['yaw_candidates']}",
