@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 from three_holes import three_holes_config
 
+from bt_insert.config import YAW_CANDIDATE_COUNTS
 from bt_insert.factory import build_cell
 from bt_insert.runner import build_context, run_tree
 from bt_insert.scoring.answer import Answer, Scorer
@@ -57,7 +58,7 @@ def test_views_hold_the_exact_scorer_inputs_and_the_overview_shows_every_attempt
     result = run_tree(create_root(config), context, tmp_path)
     index = json.loads((tmp_path / "views" / "index.json").read_text())
     assert [call["query"] for call in index["calls"]] == ["holes", "rotations"]
-    assert len(index["calls"][1]["answers"]) == 4
+    assert len(index["calls"][1]["answers"]) == YAW_CANDIDATE_COUNTS[config.scoring.yaw_candidates]
     for call, images in zip(index["calls"], spy.calls, strict=True):
         folder = tmp_path / "views" / call["folder"]
         names = ["peg_cross.png", "peg_angled.png"]
