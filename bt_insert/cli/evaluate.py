@@ -1,4 +1,5 @@
-"""``bt-insert eval``: the matching benchmark, the end-to-end evaluation and the retry study."""
+"""``bt-insert eval``: the matching benchmark, the end-to-end evaluation, the fault campaign
+and the retry study."""
 
 from __future__ import annotations
 
@@ -106,6 +107,39 @@ def cmd_eval_e2e(args: argparse.Namespace) -> int:
     return _stopped_exit_code(results)
 
 
+def cmd_eval_faults(args: argparse.Namespace) -> int:
+    """``bt-insert eval faults``: seeded episodes with injected faults, judged."""
+    from bt_insert.config import load_config
+    from bt_insert.eval.faults import format_table, run_campaign
+
+    with backend_from_args(args) as backend:
+        results, files = run_campaign(
+            Path(args.out),
+            episodes=args.episodes,
+            seed=args.seed,
+            scene=args.scene,
+            pegs=args.peg,
+            kinds=args.kind,
+            backend=backend,
+            base=load_config(args.config),
+            max_onset_s=args.max_onset,
+        )
+    print(format_table(results))
+    for role, path in files.items():
+        print(f"{role}: {path}")
+    if results["stopped"] is not None:
+        print(f"stopped by {results['stopped']}: results.json holds the episodes run so far")
+        return int(Outcome.TERMINATED if results["stopped"] == "SIGTERM" else Outcome.INTERRUPTED)
+    totals = results["totals"]
+    clean = not (
+        totals["uncaught"]
+        or totals["false_success"]
+        or totals["missing_files"]
+        or totals["inconsistent_exit"]
+    )
+    return 0 if clean else int(Outcome.NOT_INSERTED)
+
+
 def _floats(text: str) -> list[float]:
     try:
         return [float(part) for part in text.split(",") if part.strip()]
@@ -157,7 +191,7 @@ def cmd_eval_sweep(args: argparse.Namespace) -> int:
 
 
 def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Adds ``eval matching``, ``eval e2e`` and ``eval sweep`` to the command line.
+    """Adds ``eval matching``, ``eval e2e``, ``eval sweep`` and ``eval faults`` to the command line.
 
     Args:
         commands: The sub-parsers of ``bt-insert``.
@@ -273,6 +307,48 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="yaw hypotheses (default: the configuration's)",
     )
     sweep.set_defaults(handler=cmd_eval_sweep)
+    from bt_insert.config import FAULT_KINDS
+
+    faults = add_verb(
+        evaluate,
+        "faults",
+        "fault campaign: injected faults judged against the truth",
+        "Runs seeded episodes on the simulated cell, each with one fault drawn from "
+        "sim.faults' kinds (CAN, wrench, MELFA link, camera, scorer, background jobs), and "
+        "checks every episode against the simulator's truth: uncaught exceptions, false "
+        "successes, missing files, the exit code against the fault's documented outcome, "
+        "the stop ramp and force excursions. Exits 1 when any episode fails a check.",
+        [
+            "bt-insert eval faults --episodes 200 --workers 2 --out faults",
+            "bt-insert eval faults --kind can_drop --kind melfa_lost --episodes 20",
+        ],
+    )
+    faults.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
+    faults.add_argument("--seed", type=int, default=0, help="campaign seed")
+    faults.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
+    faults.add_argument(
+        "--peg", action="append", default=None, help="peg to draw from (repeatable; default: all)"
+    )
+    faults.add_argument(
+        "--kind",
+        action="append",
+        choices=tuple(FAULT_KINDS),
+        default=None,
+        metavar="KIND",
+        help="fault kind to draw from (repeatable; default: all): " + ", ".join(FAULT_KINDS),
+    )
+    faults.add_argument(
+        "--max-onset",
+        type=float,
+        default=20.0,
+        help="latest fault onset drawn, simulated seconds (default 20)",
+    )
+    add_backend_arguments(faults)
+    faults.add_argument(
+        "--config", default=None, help="configuration YAML to start from (its sim.faults stay)"
+    )
+    faults.add_argument("--out", default="eval-faults", help="output folder")
+    faults.set_defaults(handler=cmd_eval_faults)
 
 
 def _add_episode_options(parser: argparse.ArgumentParser, out_default: str) -> None:
