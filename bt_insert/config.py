@@ -26,6 +26,9 @@ GraspOffset = Annotated[float, Field(ge=-50.0, le=50.0)]
 GraspTilt = Annotated[float, Field(ge=-45.0, le=45.0)]
 MAX_N_ID = 32
 """Most holes an episode tries (the tree holds N_ID x N_SE2 attempt subtrees)."""
+YAW_CANDIDATE_COUNTS = {"rect4": 4, "fine": 12}
+"""Yaw hypotheses each ``scoring.yaw_candidates`` setting ranks."""
+MAX_N_SE2 = max(YAW_CANDIDATE_COUNTS.values())
 MIN_CYCLE_TIME_S = 0.0005
 """Shortest control cycle: faster than any industrial controller's real-time interface."""
 MAX_CYCLE_TIME_S = 0.1
@@ -175,15 +178,45 @@ class GeometricConfig(Section):
     )
 
 
+SCORERS = ("default", "vlm", "remote", "surrogate")
+"""Scorers the command line offers (the paper's baselines are ``eval matching`` variants)."""
+InnerScorerName = Literal["default", "vlm", "remote", "feature", "name"]
+
+
+class SurrogateConfig(Section):
+    """The surrogate scorer: another scorer's answers with a VLM's errors at set rates.
+
+    The defaults are a model derived from the paper's tables (README, "The surrogate
+    scorer"), not a measurement.
+    """
+
+    inner: InnerScorerName = Field("default", description="Scorer whose answers are taken as right")
+    identification_accuracy: float = Field(
+        37.0 / 41.0, ge=0, le=1, description="Hole queries that keep the inner best first"
+    )
+    yaw_flip_rate: float = Field(
+        10.0 / 41.0, ge=0, le=1, description="Keyed rotation queries that put the flip first"
+    )
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="Mixed with each query's image bytes")
+
+
 class ScoringConfig(Section):
     """Peg-hole matching and yaw ranking."""
 
-    scorer: Literal["default", "vlm", "remote", "feature", "name"] = Field(
+    scorer: Literal["default", "vlm", "remote", "feature", "name", "surrogate"] = Field(
         "default",
-        description="default = geometric (no weights); feature and name are paper baselines",
+        description="default = geometric (no weights); feature and name are paper baselines; "
+        "surrogate = scoring.surrogate.inner with injected errors",
     )
     variant: Literal["two", "cross", "angled", "three"] = "two"
+    yaw_candidates: Literal["rect4", "fine"] = Field(
+        "fine",
+        description="fine = twelve rotations 30 degrees apart, each refined by the scorer's "
+        "residual angle (measured closer on the built-in scenes); rect4 = the paper's four "
+        "rotations of the minimum-area rectangle",
+    )
     geometric: GeometricConfig = GeometricConfig()
+    surrogate: SurrogateConfig = SurrogateConfig()
     vlm: VLMConfig = VLMConfig()
     remote: RemoteConfig = RemoteConfig()
 
@@ -379,7 +412,12 @@ class InsertionConfig(Section):
     """The insertion attempt and its retries."""
 
     n_id: int = Field(2, ge=1, le=MAX_N_ID, description="Holes tried, best first")
-    n_se2: int = Field(2, ge=1, le=4, description="Yaw hypotheses tried per hole")
+    n_se2: int = Field(
+        2,
+        ge=1,
+        le=MAX_N_SE2,
+        description="Yaw hypotheses tried per hole (at most 4 with scoring.yaw_candidates rect4)",
+    )
     approach_height_mm: float = Field(
         3.0,
         gt=0,
@@ -986,6 +1024,17 @@ class Config(Section):
     cell: CellConfig = CellConfig()
     sim: SimConfig = SimConfig()
     tree: TreeConfig = TreeConfig()
+
+    @model_validator(mode="after")
+    def _yaw_hypotheses_exist(self) -> Config:
+        available = YAW_CANDIDATE_COUNTS[self.scoring.yaw_candidates]
+        if self.insertion.n_se2 > available:
+            raise ValueError(
+                f"insertion.n_se2 = {self.insertion.n_se2} exceeds the {available} yaw "
+                f"hypotheses of scoring.yaw_candidates = {self.scoring.yaw_candidates}"
+                + (" (use fine for more)" if self.scoring.yaw_candidates == "rect4" else "")
+            )
+        return self
 
     @model_validator(mode="after")
     def _contact_below_safety_limit(self) -> Config:

@@ -1,4 +1,5 @@
-"""``bt-insert eval``: the matching benchmark, the end-to-end evaluation, the fault campaign."""
+"""``bt-insert eval``: the matching benchmark, the end-to-end evaluation, the fault campaign
+and the retry study."""
 
 from __future__ import annotations
 
@@ -103,10 +104,7 @@ def cmd_eval_e2e(args: argparse.Namespace) -> int:
     print(format_report(results))
     for role, path in files.items():
         print(f"{role}: {path}")
-    if results["stopped"] is not None:
-        print(f"stopped by {results['stopped']}: results.json holds the episodes run so far")
-        return int(Outcome.TERMINATED if results["stopped"] == "SIGTERM" else Outcome.INTERRUPTED)
-    return 0
+    return _stopped_exit_code(results)
 
 
 def cmd_eval_faults(args: argparse.Namespace) -> int:
@@ -142,13 +140,63 @@ def cmd_eval_faults(args: argparse.Namespace) -> int:
     return 0 if clean else int(Outcome.NOT_INSERTED)
 
 
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        message = f"expected comma-separated numbers, got {text!r}"
+        raise argparse.ArgumentTypeError(message) from None
+
+
+def _ints(text: str) -> list[int]:
+    try:
+        return [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        message = f"expected comma-separated integers, got {text!r}"
+        raise argparse.ArgumentTypeError(message) from None
+
+
+def cmd_eval_sweep(args: argparse.Namespace) -> int:
+    """``bt-insert eval sweep``: e2e over scorer accuracy and retry depth."""
+    from bt_insert.config import load_config, with_overrides
+    from bt_insert.eval.sweep import format_sweep, run_sweep
+
+    base = load_config(args.config)
+    overrides: dict[str, object] = {}
+    if args.inner is not None:
+        overrides["scoring.surrogate.inner"] = args.inner
+    if args.yaw_candidates is not None:
+        overrides["scoring.yaw_candidates"] = args.yaw_candidates
+    if overrides:
+        base = with_overrides(base, overrides, source="eval sweep")
+    with backend_from_args(args) as backend:
+        results, files = run_sweep(
+            Path(args.out),
+            scene=args.scene,
+            placements=args.placements,
+            seed=args.seed,
+            accuracies=args.accuracy,
+            flip_rates=args.flip_rate,
+            n_ids=args.n_id,
+            n_se2s=args.n_se2,
+            backend=backend,
+            pegs=args.peg,
+            base=base,
+            preset=args.preset,
+        )
+    print(format_sweep(results))
+    for role, path in files.items():
+        print(f"{role}: {path}")
+    return _stopped_exit_code(results)
+
+
 def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Adds ``eval matching``, ``eval e2e`` and ``eval faults`` to the command line.
+    """Adds ``eval matching``, ``eval e2e``, ``eval sweep`` and ``eval faults`` to the command line.
 
     Args:
         commands: The sub-parsers of ``bt-insert``.
     """
-    from bt_insert.config import SIM_PRESETS
+    from bt_insert.config import SCORERS
 
     evaluate = commands.add_parser(
         "eval", help="benchmarks: matching tables, end-to-end"
@@ -167,7 +215,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     matching.add_argument("dataset", help="dataset folder (from bt-insert scene dataset)")
     matching.add_argument(
         "--scorer",
-        choices=("default", "vlm", "remote"),
+        choices=SCORERS,
         default="default",
         help="scorer to evaluate (default: the geometric one)",
     )
@@ -194,30 +242,71 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
             "bt-insert eval e2e --backend ray --address auto --placements 100",
         ],
     )
-    e2e.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
-    e2e.add_argument(
-        "--placements", type=int, default=12, help="random plate placements (default 12)"
-    )
-    e2e.add_argument("--seed", type=int, default=0, help="seed of the first placement")
-    e2e.add_argument(
-        "--peg", action="append", default=None, help="peg to hold (repeatable; default: all)"
-    )
+    _add_episode_options(e2e, "eval-e2e")
     e2e.add_argument(
         "--scorer",
-        choices=("default", "vlm", "remote"),
+        choices=SCORERS,
         default="default",
         help="scorer (default: the geometric one)",
     )
-    e2e.add_argument(
-        "--preset",
-        choices=SIM_PRESETS,
-        default=None,
-        help="error preset of the simulated cell (default: the configuration's, realistic)",
-    )
     add_backend_arguments(e2e)
-    e2e.add_argument("--config", default=None, help="configuration YAML to start from")
-    e2e.add_argument("--out", default="eval-e2e", help="output folder")
     e2e.set_defaults(handler=cmd_eval_e2e)
+    from bt_insert.eval.sweep import (
+        DEFAULT_ACCURACIES,
+        DEFAULT_FLIP_RATES,
+        DEFAULT_N_ID,
+        DEFAULT_N_SE2,
+    )
+
+    sweep = add_verb(
+        evaluate,
+        "sweep",
+        "the retry study: e2e over scorer accuracy and retry depth",
+        "Runs eval e2e with the surrogate scorer for every combination of identification "
+        "accuracy, yaw-flip rate, N_ID and N_SE2, and draws success against accuracy beside "
+        "an independent-failure model and the paper's 33/60 and 53/60. results.json is "
+        "rewritten after every episode.",
+        [
+            "bt-insert eval sweep --placements 12 --out sweep",
+            "bt-insert eval sweep --accuracy 0.6,0.9,1 --flip-rate 0.24 --n-id 1,2 --n-se2 1,2",
+        ],
+    )
+    _add_episode_options(sweep, "eval-sweep")
+    add_backend_arguments(sweep)
+    sweep.add_argument(
+        "--accuracy",
+        type=_floats,
+        default=list(DEFAULT_ACCURACIES),
+        help="identification accuracies, comma-separated (default 0.6,0.75,37/41,1)",
+    )
+    sweep.add_argument(
+        "--flip-rate",
+        type=_floats,
+        default=list(DEFAULT_FLIP_RATES),
+        help="yaw-flip rates of keyed shapes, comma-separated (default 0,10/41)",
+    )
+    sweep.add_argument(
+        "--n-id", type=_ints, default=list(DEFAULT_N_ID), help="N_ID values (default 1,2,3)"
+    )
+    sweep.add_argument(
+        "--n-se2",
+        type=_ints,
+        default=list(DEFAULT_N_SE2),
+        help="N_SE2 values (default 1,2,3,4; above 4 needs --yaw-candidates fine)",
+    )
+    sweep.add_argument(
+        "--inner",
+        choices=("default", "vlm", "remote"),
+        default=None,
+        help="scorer the surrogate takes as right (default: the configuration's, geometric)",
+    )
+    sweep.add_argument(
+        "--yaw-candidates",
+        choices=("rect4", "fine"),
+        default=None,
+        help="yaw hypotheses (default: the configuration's)",
+    )
+    sweep.set_defaults(handler=cmd_eval_sweep)
     from bt_insert.config import FAULT_KINDS
 
     faults = add_verb(
@@ -260,3 +349,33 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
     )
     faults.add_argument("--out", default="eval-faults", help="output folder")
     faults.set_defaults(handler=cmd_eval_faults)
+
+
+def _add_episode_options(parser: argparse.ArgumentParser, out_default: str) -> None:
+    """The options of every evaluation that runs episodes on the simulated cell."""
+    from bt_insert.config import SIM_PRESETS
+
+    parser.add_argument("--scene", default="nuc-backpanel", help="scene name or YAML file")
+    parser.add_argument(
+        "--placements", type=int, default=12, help="random plate placements (default 12)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first placement")
+    parser.add_argument(
+        "--peg", action="append", default=None, help="peg to hold (repeatable; default: all)"
+    )
+    parser.add_argument(
+        "--preset",
+        choices=SIM_PRESETS,
+        default=None,
+        help="error preset of the simulated cell (default: the configuration's, realistic)",
+    )
+    parser.add_argument("--config", default=None, help="configuration YAML to start from")
+    parser.add_argument("--out", default=out_default, help="output folder")
+
+
+def _stopped_exit_code(results: dict[str, object]) -> int:
+    """0, or the exit code of the signal that stopped an evaluation (saying what was kept)."""
+    if results["stopped"] is None:
+        return 0
+    print(f"stopped by {results['stopped']}: results.json holds the episodes run so far")
+    return int(Outcome.TERMINATED if results["stopped"] == "SIGTERM" else Outcome.INTERRUPTED)

@@ -17,11 +17,17 @@ simulator agrees that the peg is seated in one. Failed attempts are attributed t
 cause:
 
 * ``identification``: the attempt went to a hole that does not mate the peg (or to none);
-* ``yaw``: a mating hole at a wrong yaw;
-* ``spiral``: a mating hole and the right yaw, but approach, contact or the spiral search
-  failed;
-* ``seat``: the peg entered its mating hole at the right yaw, but the force-limited push
-  did not seat it or the verification found it not seated;
+* ``yaw``: a mating hole, but the peg truly stood further from a mating yaw than the
+  hole's lead-in can turn it (``capture_yaw_deg`` of the attempt's truth: the clearance
+  plus chamfer over the hole's radius): whether from the scorer's hypothesis, a flip, or
+  the in-hand estimate;
+* ``localisation``: a mating hole and a yaw within the lead-in, but the peg truly stood
+  further off the opening than the spiral reaches (``insertion.spiral.max_radius_mm``
+  plus the hole's clearance and chamfer);
+* ``spiral``: a mating hole, yaw and a reachable offset, but approach, contact or the
+  spiral search failed;
+* ``seating``: the peg entered its mating hole, but the force-limited push did not seat
+  it or the verification found it not seated;
 * ``false_success``: the executive reported the peg inserted in a mating hole, but the
   simulator's truth says it is not seated in one;
 * ``safety``: a safety rule halted motion;
@@ -68,7 +74,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from bt_insert.config import SIM_PRESETS, Config, with_overrides
+from bt_insert.config import SCORERS, SIM_PRESETS, Config, with_overrides
 from bt_insert.errors import DeviceError, InputError, Outcome, SafetyAbort
 from bt_insert.eval.backend import Backend, EpisodeJob, EpisodeResult, LocalBackend, run_in_scratch
 from bt_insert.output_dir import OutputLock, prepare_dir, write_text
@@ -80,8 +86,9 @@ from bt_insert.sim.scene_file import load_scene
 CAUSES = (
     "identification",
     "yaw",
+    "localisation",
     "spiral",
-    "seat",
+    "seating",
     "false_success",
     "safety",
     "detection",
@@ -91,7 +98,7 @@ CAUSES = (
 SEATING_STEPS = ("seat", "verify")
 """Attempt outcomes of the steps after the peg entered its hole."""
 YAW_TOLERANCE_DEG = 20.0
-"""A yaw this close to a mating yaw counts as right: rotation hypotheses are 90 degrees apart."""
+"""Without the simulator's per-attempt truth, a hypothesis this close to a mating yaw is right."""
 HOLE_REACH_MARGIN_MM = 5.0
 """An attempt targets a hole when its target lies within the hole's radius plus this."""
 PLACEMENT_SEED_STRIDE = 1000
@@ -121,15 +128,44 @@ class EpisodeSpec:
 
 
 @dataclass(frozen=True)
+class Tolerances:
+    """What the cell absorbs by itself: errors within these are not the attempt's cause.
+
+    The yaw a hole's lead-in corrects depends on the hole, so it comes with each attempt's
+    truth (``capture_yaw_deg``), not from here.
+
+    Attributes:
+        spiral_radius_mm: Largest offset the spiral search reaches.
+    """
+
+    spiral_radius_mm: float
+
+    @classmethod
+    def of(cls, config: Config) -> Tolerances:
+        """The tolerances of an episode's configuration.
+
+        Args:
+            config: The episode's configuration.
+
+        Returns:
+            ``insertion.spiral.max_radius_mm``.
+        """
+        return cls(config.insertion.spiral.max_radius_mm)
+
+
+@dataclass(frozen=True)
 class AttemptVerdict:
     """One attempt judged against the simulator's truth.
 
     Attributes:
         hole: Scene hole the attempt went to, None when it was near no hole.
         yaw_rank: Rank of the yaw hypothesis tried.
-        yaw_error_deg: Distance of the peg yaw from the nearest mating yaw of that hole.
+        yaw_error_deg: Distance of the peg yaw hypothesis (plus the true grasp yaw) from the
+            nearest mating yaw of that hole.
         outcome: The executive's outcome of the attempt.
         cause: Failure cause (one of :data:`CAUSES`), None when it inserted into the mate.
+        insertion_yaw_error_deg: The peg's true yaw at the approach pose against that hole.
+        insertion_offset_mm: The peg's true offset at the approach pose from that hole.
     """
 
     hole: str | None
@@ -137,6 +173,8 @@ class AttemptVerdict:
     yaw_error_deg: float | None
     outcome: str
     cause: str | None
+    insertion_yaw_error_deg: float | None = None
+    insertion_offset_mm: float | None = None
 
 
 @dataclass
@@ -201,15 +239,29 @@ def _names(mates: str | Sequence[str]) -> frozenset[str]:
 
 
 def judge_attempt(
-    attempt: AttemptRecord, scene: Scene, mates: str | Sequence[str], grasp_yaw: float = 0.0
+    attempt: AttemptRecord,
+    scene: Scene,
+    mates: str | Sequence[str],
+    grasp_yaw: float = 0.0,
+    truth: dict[str, Any] | None = None,
+    tolerances: Tolerances | None = None,
 ) -> AttemptVerdict:
     """Judges one attempt against the scene's truth.
+
+    With the simulator's truth of the attempt (where the peg truly stood at the approach
+    pose) and the cell's tolerances, a yaw is wrong when the compliance could not absorb
+    it and an offset when the spiral could not reach it; without them, a hypothesis more
+    than :data:`YAW_TOLERANCE_DEG` from a mating yaw is wrong and any other failure on
+    the right hole is the spiral's.
 
     Args:
         attempt: The executive's record.
         scene: The true scene of the episode.
         mates: Name (or names) of the holes the peg held mates.
         grasp_yaw: Yaw of the peg in the gripper, radians.
+        truth: The attempt's entry of the error budget's ``attempts``
+            (:meth:`bt_insert.sim.cell.SimGroundTruth.attempt_truth`), if known.
+        tolerances: The cell's tolerances, needed with ``truth``.
 
     Returns:
         The verdict.
@@ -218,16 +270,28 @@ def judge_attempt(
     error = None
     if hole_name is not None:
         error = scene.hole(hole_name).yaw_error_deg(attempt.world_yaw + grasp_yaw)
+    known = truth is not None and tolerances is not None and truth.get("hole") == hole_name
+    true_yaw = truth.get("insertion_yaw_error_deg") if known and truth else None
+    true_offset = truth.get("insertion_offset_mm") if known and truth else None
     if attempt.outcome == "safety":
         cause: str | None = "safety"
     elif hole_name not in _names(mates):
         cause = "identification"
     elif attempt.outcome == "inserted":
         cause = None
+    elif attempt.outcome in SEATING_STEPS:
+        cause = "seating"
+    elif true_yaw is not None and tolerances is not None:
+        capture = float((truth or {}).get("capture_mm") or 0.0)
+        capture_yaw = (truth or {}).get("capture_yaw_deg")
+        if capture_yaw is not None and true_yaw > float(capture_yaw):
+            cause = "yaw"
+        elif true_offset is not None and true_offset > tolerances.spiral_radius_mm + capture:
+            cause = "localisation"
+        else:
+            cause = "spiral"
     elif error is not None and error > YAW_TOLERANCE_DEG:
         cause = "yaw"
-    elif attempt.outcome in SEATING_STEPS:
-        cause = "seat"
     else:
         cause = "spiral"
     return AttemptVerdict(
@@ -236,6 +300,8 @@ def judge_attempt(
         None if error is None else round(error, 3),
         attempt.outcome,
         cause,
+        None if true_yaw is None else float(true_yaw),
+        None if true_offset is None else float(true_offset),
     )
 
 
@@ -280,9 +346,9 @@ def final_cause(
     Returns:
         One of :data:`CAUSES`: safety when any safety rule fired, false_success when the
         executive claimed an insertion the truth does not confirm, detection without
-        attempts, identification when no attempt reached a mating hole, yaw when every
-        attempt there had a wrong yaw, seat when every other one there failed to seat,
-        else spiral.
+        attempts, identification when no attempt reached a mating hole; else the cause
+        of the attempt on a mating hole that got furthest: seating before spiral before
+        localisation before yaw.
     """
     if outcome in ("error", "bad_input", "interrupted"):
         return "error"
@@ -295,11 +361,11 @@ def final_cause(
     on_mate = [v for v in verdicts if v.hole in _names(mates)]
     if not on_mate:
         return "identification"
-    if all(v.cause == "yaw" for v in on_mate):
-        return "yaw"
-    if all(v.cause in ("yaw", "seat") for v in on_mate):
-        return "seat"
-    return "spiral"
+    causes = {v.cause for v in on_mate}
+    for cause in ("seating", "spiral", "localisation"):
+        if cause in causes:
+            return cause
+    return "yaw" if "yaw" in causes else "spiral"
 
 
 def episode_specs(
@@ -422,9 +488,13 @@ def run_one(config: Config, spec: EpisodeSpec, out_dir: Path) -> EpisodeSummary:
         )
     scene = load_scene(config.sim.scene, seed=config.sim.seed)
     mates = scene.peg(spec.peg).mates
+    grasp_yaw = true_grasp_yaw(result.ground_truth, config)
+    truths = list((result.error_budget or {}).get("attempts") or [])
+    truths += [None] * (len(result.attempts) - len(truths))
+    tolerances = Tolerances.of(config)
     verdicts = [
-        judge_attempt(a, scene, mates, true_grasp_yaw(result.ground_truth, config))
-        for a in result.attempts
+        judge_attempt(a, scene, mates, grasp_yaw, truth, tolerances)
+        for a, truth in zip(result.attempts, truths, strict=False)
     ]
     outcome = result.outcome.label
     truth = (result.ground_truth or {}).get("inserted_hole", mates[0] if mates else None)
@@ -632,7 +702,7 @@ def budget_samples(episodes: Sequence[EpisodeSummary]) -> dict[str, list[float]]
     samples: dict[str, list[float]] = {}
     for episode in episodes:
         for name, value in (episode.error_budget or {}).items():
-            if name == "hole":
+            if name in ("hole", "attempts"):
                 continue
             values = samples.setdefault(name, [])
             if isinstance(value, int | float) and math.isfinite(value):
@@ -752,8 +822,8 @@ def run_e2e(
         plot_success_by_connector,
     )
 
-    if scorer not in ("default", "vlm", "remote"):
-        raise InputError(f"--scorer: unknown scorer {scorer!r}, expected default, vlm or remote")
+    if scorer not in SCORERS:
+        raise InputError(f"--scorer: unknown scorer {scorer!r}, expected {', '.join(SCORERS)}")
     if preset is not None and preset not in SIM_PRESETS:
         raise InputError(f"--preset: unknown preset {preset!r}, expected {', '.join(SIM_PRESETS)}")
     backend = backend or LocalBackend(workers)

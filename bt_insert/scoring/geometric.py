@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import cv2
@@ -51,6 +51,8 @@ FloatMap = NDArray[np.float32]
 Mirror = Literal["horizontal", "vertical", "none"]
 
 _NORMALISED_AREA_CELLS = 2000.0
+_ANGLE_REFINE_DEG = 6.0
+"""Half-width of the unweighted angle search around a weighted rotation fit."""
 """Outline area (grid cells) both views are scaled to when a view has no mm_per_px."""
 
 
@@ -497,7 +499,8 @@ class GeometricScorer:
             rotations: Rotated canonical hole crops (cross views) with the hole's angled view.
 
         Returns:
-            One answer per rotation.
+            One answer per rotation, each with the residual angle of its best fit
+            (``angle_deg``), which the ``fine`` yaw candidates add to the hypothesis.
 
         Raises:
             InputError: If no peg cross-section can be found in the peg's cross view.
@@ -506,10 +509,11 @@ class GeometricScorer:
         step = min(self.rotation_step_deg, max(limit, 1e-9))
         near_zero = np.arange(-limit, limit + 1e-9, step) if limit > 0 else np.zeros(1)
         sigma = self.misalignment_sigma_deg
-        return [
-            self._answer(self.fit(peg.cross, rotation.cross, near_zero, sigma).score)
-            for rotation in rotations
-        ]
+        answers = []
+        for rotation in rotations:
+            fit = self.fit(peg.cross, rotation.cross, near_zero, sigma)
+            answers.append(self._answer(fit.score, fit.angle_deg))
+        return answers
 
     def silhouettes(self, peg: View, hole: View) -> tuple[Silhouette, Silhouette]:
         """Extracts both silhouettes on the common grid, the peg un-mirrored.
@@ -583,7 +587,7 @@ class GeometricScorer:
         if tolerance_px > 0:
             reach = np.asarray(cv2.dilate(reach, disc(tolerance_px)), np.float32)
 
-        def evaluate(angle: float, dx: float, dy: float) -> Fit:
+        def evaluate(angle: float, dx: float, dy: float, weighted: bool = True) -> Fit:
             outline, fill = canvas.place_peg(angle, dx, dy)
             outline_iou = _soft_iou(outline, canvas.hole.outline)
             fill_iou = _soft_iou(fill, canvas.hole.fill) if compare_fill else outline_iou
@@ -592,7 +596,7 @@ class GeometricScorer:
                 float(material.sum()), 1e-9
             )
             score = 0.5 * (outline_iou + fill_iou) * math.exp(-self.collision_weight * collision)
-            if misalignment_sigma_deg is not None:
+            if weighted and misalignment_sigma_deg is not None:
                 score *= math.exp(-0.5 * (angle / misalignment_sigma_deg) ** 2)
             offset = (dx * self.grid_mm, dy * self.grid_mm)
             return Fit(score, outline_iou, fill_iou, collision, float(angle), offset)
@@ -612,6 +616,19 @@ class GeometricScorer:
                 for dy in np.linspace(-shift, shift, 3):
                     candidate = evaluate(angle, float(dx), float(dy))
                     best = candidate if candidate.score > best.score else best
+        if misalignment_sigma_deg is not None:
+            # The weight pulls the best angle towards zero, by degrees where the fit is
+            # flat (a round part keyed by a flat): the angle reported is the unweighted
+            # optimum near it, the score stays the weighted one.
+            dx, dy = (o / self.grid_mm for o in best.offset_mm)
+            near = [
+                evaluate(best.angle_deg + float(d), dx, dy, weighted=False)
+                for d in np.arange(-_ANGLE_REFINE_DEG, _ANGLE_REFINE_DEG + 1e-9, 0.5)
+            ]
+            unweighted = max(near, key=lambda f: f.score)
+            # An optimum on the window's edge is no optimum near this fit: keep its angle.
+            if abs(unweighted.angle_deg - best.angle_deg) < _ANGLE_REFINE_DEG - 0.25:
+                best = replace(best, angle_deg=unweighted.angle_deg)
         return best
 
     def probability_of_yes(self, score: float) -> float:
@@ -625,12 +642,12 @@ class GeometricScorer:
         """
         return 1.0 / (1.0 + math.exp(-(score - self.yes_threshold) / self.temperature))
 
-    def _answer(self, score: float) -> Answer:
+    def _answer(self, score: float, angle_deg: float | None = None) -> Answer:
         p_yes = self.probability_of_yes(score)
         return (
-            Answer(yes=True, probability=p_yes)
+            Answer(yes=True, probability=p_yes, angle_deg=angle_deg)
             if p_yes >= 0.5
-            else Answer(yes=False, probability=1.0 - p_yes)
+            else Answer(yes=False, probability=1.0 - p_yes, angle_deg=angle_deg)
         )
 
 

@@ -196,10 +196,16 @@ class SimGroundTruth:
         Args:
             belief: What the executive believed.
 
+        Every attempt also gets its own truth under ``attempts`` (see
+        :meth:`attempt_truth`), from which an evaluation tells a yaw the compliance could
+        not absorb from an offset the spiral could not reach.
+
         Returns:
-            The fields of :data:`BUDGET_FIELDS` plus ``hole`` (the chosen hole's name).
+            The fields of :data:`BUDGET_FIELDS` plus ``hole`` (the chosen hole's name) and
+            ``attempts`` (one :meth:`attempt_truth` per attempt, in order).
         """
         budget: dict[str, Any] = {"hole": None, **dict.fromkeys(BUDGET_FIELDS)}
+        budget["attempts"] = [self.attempt_truth(a) for a in belief.attempts]
         estimate = belief.in_hand
         if estimate is not None:
             centre, yaw = self.in_hand_truth()
@@ -230,6 +236,38 @@ class SimGroundTruth:
         if attempt.seating_force_n is not None:
             budget["seating_force_n"] = _rounded(attempt.seating_force_n)
         return budget
+
+    def attempt_truth(self, attempt: AttemptRecord) -> dict[str, Any]:
+        """Where one attempt truly put the peg, against the hole it aimed at.
+
+        Args:
+            attempt: The executive's record of the attempt.
+
+        Returns:
+            ``hole`` (the hole aimed at, None when near none), ``insertion_offset_mm`` and
+            ``insertion_yaw_error_deg`` (the peg at the approach pose against that hole)
+            ``capture_mm`` (the hole's clearance plus chamfer: how far off centre a
+            peg still drops in) and ``capture_yaw_deg`` (the yaw error that clearance
+            plus chamfer allow at the hole's radius: the most the lead-in can turn a
+            peg, before the force budget of :mod:`bt_insert.sim.contact` limits it
+            further); the numbers are None without a hole.
+        """
+        hole = self.scene.hole_at(attempt.target_xyz, ATTEMPT_REACH_MM)
+        if hole is None:
+            return {
+                "hole": None,
+                "insertion_offset_mm": None,
+                "insertion_yaw_error_deg": None,
+                "capture_mm": None,
+                "capture_yaw_deg": None,
+            }
+        capture = hole.spec.clearance_mm + hole.spec.chamfer_mm
+        return {
+            "hole": hole.name,
+            **self._insertion_errors(attempt, hole),
+            "capture_mm": _rounded(capture),
+            "capture_yaw_deg": _rounded(math.degrees(math.atan2(capture, hole.spec.radius))),
+        }
 
     def _insertion_errors(self, attempt: AttemptRecord, hole: PlacedHole) -> dict[str, float]:
         x, y, z = attempt.tool_xyz if attempt.tool_xyz is not None else attempt.target_xyz
