@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from bt_insert.eval.backend import (
 )
 
 TESTS = Path(__file__).resolve().parent
+BLOCK_TIMEOUT_S = 120.0
 
 
 def dying_job(job: EpisodeJob) -> EpisodeResult:
@@ -37,6 +39,10 @@ def dying_job(job: EpisodeJob) -> EpisodeResult:
         raise ValueError("a bug in the episode")
     if die == "terminate":
         os.kill(int(job.payload["driver"]), signal.SIGTERM)
+    if die == "hold":
+        # Held until the driver, stopping, kills the actor (bounded: a driver that never
+        # stops fails the test instead of hanging it).
+        threading.Event().wait(BLOCK_TIMEOUT_S)
     return EpisodeResult(job.index, {"key": job.key}, {"notes/seen.txt": job.key.encode()})
 
 
@@ -166,7 +172,7 @@ def test_sigterm_stops_the_ray_driver_and_is_reported(local_ray: Any, tmp_path: 
 
     jobs = [
         EpisodeJob(n, f"episodes/e{n}", {}, n, group=n, payload={"die": die, "driver": os.getpid()})
-        for n, die in enumerate(["terminate", None, None, None])
+        for n, die in enumerate(["terminate", "hold", "hold", "hold"])
     ]
     done: list[int] = []
     before = signal.getsignal(signal.SIGTERM)

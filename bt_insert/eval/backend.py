@@ -45,8 +45,6 @@ from bt_insert.interrupts import StopRequests
 from bt_insert.output_dir import LOCK_NAME, sub_dir, write_bytes
 
 BACKENDS = ("local", "ray")
-DEATH_REPORT_TIMEOUT_S = 60.0
-"""How long the calls queued on a dead Ray actor may take to report their fate."""
 STOP_POLL_S = 0.5
 """How often the Ray driver looks for SIGINT or SIGTERM while it waits for results."""
 
@@ -518,6 +516,19 @@ class RayBackend(Backend):
         deaths: Counter[str] = Counter()
         stopping = False
 
+        def submit_next(slot: int) -> None:
+            # One call in flight per actor: when it dies, the call that killed it is known
+            # (a reply sent just before a death may never arrive, so calls queued behind a
+            # finished one could not be told apart from it).
+            if unfinished[slot] and not stopping:
+                pending[actors[slot].run.remote(function, unfinished[slot][0])] = (
+                    slot,
+                    unfinished[slot][0],
+                )
+            else:
+                unfinished.pop(slot, None)
+                idle.append(slot)
+
         def finish(slot: int, job: EpisodeJob, answer: tuple[EpisodeResult | None, str]) -> None:
             nonlocal stopping
             unfinished[slot].remove(job)
@@ -526,22 +537,10 @@ class RayBackend(Backend):
                 on_lost(job, reason, False)
             else:
                 _deliver(out_dir, job, result, on_result)
-            if not unfinished[slot]:
-                idle.append(slot)
             stopping = stopping or should_stop()
+            submit_next(slot)
 
         def died(slot: int, error: BaseException) -> None:
-            # The actor's results from before it died still count. Its calls all resolve now
-            # (a value or the death), but not necessarily in order, nor all at once.
-            for ref, (owner, job) in list(pending.items()):
-                if owner != slot:
-                    continue
-                del pending[ref]
-                try:
-                    answer = ray.get(ref, timeout=DEATH_REPORT_TIMEOUT_S)
-                except Exception:
-                    continue
-                finish(slot, job, answer)
             left = unfinished.pop(slot, [])
             if left:
                 culprit = left[0]
@@ -563,10 +562,8 @@ class RayBackend(Backend):
                 while (pending or (queue and not stopping)) and not stops.requested:
                     while idle and queue and not stopping:
                         slot = idle.pop(0)
-                        group = queue.popleft()
-                        unfinished[slot] = list(group)
-                        for job in group:
-                            pending[actors[slot].run.remote(function, job)] = (slot, job)
+                        unfinished[slot] = list(queue.popleft())
+                        submit_next(slot)
                     if not pending:
                         break
                     ready, _ = ray.wait(list(pending), num_returns=1, timeout=STOP_POLL_S)
