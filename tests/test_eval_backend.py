@@ -198,12 +198,19 @@ def test_ray_gives_the_episodes_of_the_local_backend(local_ray: Any, tmp_path: P
     from bt_insert.eval.e2e import run_e2e
 
     # The Ray leg goes through the command line, which joins the Ray instance running here.
+    # The ideal cell: the same code paths, shorter episodes (no spiral search).
     episodes = ["--placements", "1", "--seed", "4", "--peg", "usb-c", "--peg", "dc-jack"]
+    episodes += ["--preset", "ideal"]
     assert main(["eval", "e2e", *episodes, "--backend", "ray", "--out", str(tmp_path / "ray")]) == 0
     ray_files = {"results": tmp_path / "ray" / "results.json"}
     ray_results = json.loads(ray_files["results"].read_text())
     local, local_files = run_e2e(
-        tmp_path / "local", placements=1, seed=4, pegs=["usb-c", "dc-jack"], progress=False
+        tmp_path / "local",
+        placements=1,
+        seed=4,
+        pegs=["usb-c", "dc-jack"],
+        preset="ideal",
+        progress=False,
     )
     assert ray_results["run"]["backend"] == "ray" and ray_results["complete"]
     assert _comparable(ray_results["episodes"]) == _comparable(local["episodes"])

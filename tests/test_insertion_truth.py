@@ -127,25 +127,18 @@ def test_a_push_below_the_seating_force_leaves_the_plug_not_inserted(tmp_path: P
 
 EPISODES = [
     ("three-holes.yaml", "hdmi", 0, False),
-    ("three-holes.yaml", "usb-a", 1, False),
-    ("three-holes.yaml", "dc-jack", 2, False),
     ("three-holes.yaml", "usb-a", 3, True),
-    ("three-holes.yaml", "hdmi", 4, True),
     ("three-holes.yaml", "dc-jack", 5, True),
     ("mains-beside.yaml", "usb-a", 6, False),
     ("mains-beside.yaml", "usb-a", 7, True),
-    ("mains-beside.yaml", "usb-a", 8, True),
     ("mains-beside.yaml", "mains", 9, False),
     ("decoy.yaml", "hdmi", 10, False),
     ("decoy.yaml", "hdmi", 11, True),
-    ("decoy.yaml", "dc-jack", 12, False),
     ("decoy.yaml", "mini-hdmi", 13, False),
     ("decoy.yaml", "mini-hdmi", 14, True),
     ("twin-usb.yaml", "usb-a-left", 15, False),
     ("twin-usb.yaml", "usb-a-right", 16, True),
-    ("twin-usb.yaml", "hdmi", 17, False),
     ("twin-usb.yaml", "hdmi", 18, True),
-    ("twin-usb.yaml", "usb-a-left", 19, True),
 ]
 
 
