@@ -69,8 +69,7 @@ def _best_yaw_errors(scene: str, peg: str) -> tuple[dict[str, float], float]:
         hole = found.truth.scene.hole(peg)
         errors[mode] = hole.yaw_error_deg(best.world_yaw)
         # What the hole's lead-in can turn a peg by, as the evaluation judges it.
-        spec = hole.spec
-        capture = math.degrees(math.atan2(spec.clearance_mm + spec.chamfer_mm, spec.radius))
+        capture = hole.spec.capture_yaw_deg
     return errors, capture
 
 

@@ -261,12 +261,11 @@ class SimGroundTruth:
                 "capture_mm": None,
                 "capture_yaw_deg": None,
             }
-        capture = hole.spec.clearance_mm + hole.spec.chamfer_mm
         return {
             "hole": hole.name,
             **self._insertion_errors(attempt, hole),
-            "capture_mm": _rounded(capture),
-            "capture_yaw_deg": _rounded(math.degrees(math.atan2(capture, hole.spec.radius))),
+            "capture_mm": _rounded(hole.spec.capture_mm),
+            "capture_yaw_deg": _rounded(hole.spec.capture_yaw_deg),
         }
 
     def _insertion_errors(self, attempt: AttemptRecord, hole: PlacedHole) -> dict[str, float]:

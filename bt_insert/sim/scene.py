@@ -147,6 +147,16 @@ class HoleSpec:
         """Distance from the hole origin to the farthest opening vertex."""
         return float(max(np.linalg.norm(c, axis=1).max() for c in self.cavities))
 
+    @property
+    def capture_mm(self) -> float:
+        """How far off centre a peg still drops in: the clearance plus the chamfer."""
+        return self.clearance_mm + self.chamfer_mm
+
+    @property
+    def capture_yaw_deg(self) -> float:
+        """The yaw error the lead-in can turn a peg by at most: the capture at the radius."""
+        return math.degrees(math.atan2(self.capture_mm, self.radius))
+
     @cached_property
     def opening_centroid(self) -> FloatArray:
         """Area centroid of the opening (outline and slots), hole frame: where perception's
