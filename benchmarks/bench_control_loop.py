@@ -165,6 +165,10 @@ class SpringSensor:
         self._robot = robot
         self._clock = clock
 
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        """The wrench at the current pose, unnumbered."""
+        return [self.latest()]
+
     def latest(self) -> Wrench:
         """The wrench at the current pose."""
         return spring_wrench(self._robot.read_pose(), self._clock.now())

@@ -108,12 +108,15 @@ class Wrench:
         torque: Tx, Ty, Tz in newton metres.
         timestamp: Clock time of reception in seconds.
         overload: Names of the axes whose overload bit was set (subset of ``AXES``).
+        sequence: Number of the sample in its sensor's stream, counting from 1 and never
+            reset (a tare does not restart it); 0 when the source does not number samples.
     """
 
     force: NDArray[np.float64]
     torque: NDArray[np.float64]
     timestamp: float
     overload: tuple[str, ...] = ()
+    sequence: int = 0
 
     @property
     def pressing_force(self) -> float:
@@ -132,6 +135,19 @@ class ForceTorqueSensor(Protocol):
 
     def latest(self) -> Wrench | None:
         """Most recent complete sample, or None before the first one."""
+        ...
+
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        """The samples numbered after ``sequence`` that the sensor still holds, oldest first.
+
+        A reader that checks every sample (the control loop's safety rules) passes the
+        :attr:`Wrench.sequence` of the last one it saw, so nothing that arrived between two
+        of its cycles goes unseen. A gap in the numbers of what is returned means samples
+        were no longer held (or never reached this reader).
+
+        Args:
+            sequence: The last sample already seen; 0 for everything held.
+        """
         ...
 
     def bias(self) -> None:

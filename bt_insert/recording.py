@@ -148,7 +148,7 @@ class McapRecorder:
         self._clock: Callable[[], float] = time.monotonic
         self._clock0 = 0.0
         self._epoch0_ns = time.time_ns()
-        self._last_wrench: Wrench | None = None
+        self._recorded_sequence = 0
         self._scene_key: tuple[int, int] | None = None
         self._closed = False
 
@@ -321,23 +321,9 @@ class McapRecorder:
     def ticked(self, episode: RunningEpisode) -> None:
         """Logs the force-torque samples since the last tick and any new hole markers."""
         sensor = episode.context.cell.ft_sensor
-        # Drivers that keep a sample history (the RFT driver) give every sample since the
-        # last tick; any other sensor gives its latest one.
-        history = getattr(sensor, "history", None)
-        if callable(history):
-            history = history()
-        samples = list(history) if history is not None else [sensor.latest()]
-        # Samples are immutable objects: the new ones follow the last one recorded (several
-        # can share a clock time when the sensor outpaces the control cycle).
-        start = 0
-        for index in range(len(samples) - 1, -1, -1):
-            if samples[index] is self._last_wrench:
-                start = index + 1
-                break
-        for wrench in samples[start:]:
-            if wrench is not None:
-                self.record_wrench(wrench)
-                self._last_wrench = wrench
+        for wrench in sensor.samples_since(self._recorded_sequence):
+            self.record_wrench(wrench)
+            self._recorded_sequence = wrench.sequence
         self.record_holes(self._clock())
 
     def finished(self, episode: RunningEpisode, result: EpisodeResult | None) -> None:

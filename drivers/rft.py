@@ -258,6 +258,21 @@ class RFTSensor:
         until the first sample that follows it."""
         return self._latest
 
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        """The held samples numbered after ``sequence``, oldest first (see ``history``).
+
+        Args:
+            sequence: The :attr:`Wrench.sequence` of the last sample already seen.
+        """
+        newer: list[Wrench] = []
+        with self._lock:
+            for wrench in reversed(self._history):
+                if wrench.sequence <= sequence:
+                    break
+                newer.append(wrench)
+        newer.reverse()
+        return newer
+
     def is_stale(self, now: float | None = None) -> bool:
         """True when no complete sample arrived within ``stale_periods / rate_hz`` seconds.
 
@@ -513,8 +528,10 @@ class RFTSensor:
         # Samples are shared with every reader and the history: nobody may edit one in place.
         force.flags.writeable = False
         torque.flags.writeable = False
-        wrench = Wrench(force, torque, now, rft.overload_axes(sample.overload))
         self._counters.samples += 1
+        wrench = Wrench(
+            force, torque, now, rft.overload_axes(sample.overload), self._counters.samples
+        )
         self._history.append(wrench)
         self._latest = wrench
         self._last_sample_time = now

@@ -19,7 +19,7 @@ from py_trees.common import Status
 from three_holes import three_holes_config
 
 from bt_insert import blackboard
-from bt_insert.behaviours.base import MotionBehaviour
+from bt_insert.behaviours.base import ContextBehaviour, MotionBehaviour
 from bt_insert.behaviours.context import Context
 from bt_insert.behaviours.insertion import (
     Approach,
@@ -34,6 +34,7 @@ from bt_insert.behaviours.insertion import (
 from bt_insert.behaviours.matching import EstimateYaw, RankHoles
 from bt_insert.behaviours.perception import CaptureViews, DetectHoles, MoveToOverview
 from bt_insert.behaviours.safety import ForceGuard
+from bt_insert.errors import DeviceError
 from bt_insert.geometry import angle_difference
 from bt_insert.records import InHandEstimate, YawHypothesis
 from bt_insert.testing import (
@@ -44,6 +45,7 @@ from bt_insert.testing import (
     tick_times,
     tick_until_done,
 )
+from bt_insert.trees.insertion import guarded
 
 
 def test_move_to_overview_succeeds(sim_context: Context) -> None:
@@ -219,6 +221,30 @@ def test_force_guard_runs_while_safe_and_fails_on_overload(sim_context: Context)
     assert guard.status == Status.FAILURE
     assert "above safety.max_force_n" in guard.feedback_message
     assert "above safety.max_force_n" in blackboard.read_value("safety_fault")
+
+
+class FailingCamera(ContextBehaviour):
+    """A behaviour whose device fails on its first tick."""
+
+    def update(self) -> Status:
+        raise DeviceError("camera: no frame arrived within the timeout")
+
+
+def test_force_guard_halts_the_work_after_a_device_fault(sim_context: Context) -> None:
+    # Without the guard the selector would go on to its next child and move the arm.
+    fallback = py_trees.composites.Selector(
+        "Fallback", memory=True, children=[FailingCamera("Detect"), MoveToOverview()]
+    )
+    root = guarded("Insert", fallback)
+    tree = py_trees.trees.BehaviourTree(root)
+    tree.setup(context=sim_context)
+    tick_times(tree, sim_context, 3)
+    assert root.status == Status.FAILURE
+    assert "device fault in Detect: camera: no frame arrived" in blackboard.read_value(
+        "safety_fault"
+    )
+    settle(sim_context, max_cycles=500)
+    assert not sim_context.loop.moving
 
 
 def test_capture_views_preempted_cancels_its_move(

@@ -16,16 +16,18 @@ import numpy as np
 import pytest
 from three_holes import THREE_HOLES, three_holes_config
 
-from bt_insert.cell import VirtualClock
+from bt_insert.cell import VirtualClock, Wrench
 from bt_insert.config import FAULT_KINDS, FaultsConfig, config_from_dict
 from bt_insert.errors import ConfigError, Outcome
 from bt_insert.eval.faults import (
+    PERCEPTION_FAULTS,
     allowed_outcomes,
     check_files,
     draw_campaign,
     jerk_allowance,
 )
 from bt_insert.factory import build_cell
+from bt_insert.motion.control_loop import ControlLoop
 from bt_insert.runner import EpisodeResult, run_episode
 from bt_insert.sim.faults import FaultInjector, SafetyMonitor
 from bt_insert.sim.lockstep_bus import LockstepBus
@@ -119,6 +121,30 @@ def test_damaged_frames_reach_the_real_driver_and_are_counted() -> None:
         assert 0 < counters.samples < round(0.35 * config.sim.ft_rate_hz)
         assert not cell.ft_sensor.is_stale()
     finally:
+        cell.close()
+
+
+def test_a_nan_sample_between_two_cycles_is_caught_by_the_loop() -> None:
+    # Regression: the loop read only the newest sample, so at a sensor rate above the
+    # cycle rate a NaN (or saturated) sample decoded before it went unseen.
+    config = three_holes_config(sim__ft_rate_hz=1000, **faulty("wrench_nan", count=1, onset_s=0.1))
+    cell = build_cell(config)
+    loop = ControlLoop(cell, config)
+    try:
+        loop.start()
+        poisoned: list[Wrench] = []
+        while not poisoned:
+            loop.step(1)
+            poisoned = [w for w in cell.ft_sensor.samples_since(0) if np.isnan(w.force).all()]
+        latest = cell.ft_sensor.latest()
+        assert latest is not None and np.isfinite(latest.force).all()
+        assert loop.safety_fault is None
+        loop.step(1)
+        fault = loop.safety_fault
+        assert fault is not None and "not finite" in fault.reason
+        assert f"sample {poisoned[0].sequence} " in fault.reason
+    finally:
+        loop.close()
         cell.close()
 
 
@@ -232,6 +258,12 @@ def test_the_campaign_draws_every_kind_in_turn_and_is_seeded() -> None:
     assert sorted(s.kind for s in specs[: len(FAULT_KINDS)]) == sorted(FAULT_KINDS)
     assert specs == draw_campaign(2 * len(FAULT_KINDS), 3, ["a", "b"])
     assert all(0.01 <= s.rate <= 1.0 and 0.0 <= s.onset_s <= 20.0 for s in specs)
+    # Captures, queries and jobs all come early: their faults are drawn to strike then.
+    early = [s for s in specs if s.kind in PERCEPTION_FAULTS]
+    assert len(early) == 2 * len(PERCEPTION_FAULTS)
+    assert all(0.1 <= s.rate <= 1.0 and s.onset_s <= 6.0 for s in early)
+    with pytest.raises(Exception, match="--max-perception-onset"):
+        draw_campaign(3, 0, ["a"], max_perception_onset_s=float("nan"))
     with pytest.raises(Exception, match="--kind"):
         draw_campaign(3, 0, ["a"], ["can_drop", "nope"])
 

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +87,14 @@ class FaultySensor:
         if self.nan and sample is not None:
             return Wrench(np.full(3, math.nan), np.zeros(3), sample.timestamp)
         return sample
+
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        if self.error is not None:
+            raise self.error()
+        samples: list[Wrench] = self.inner.samples_since(sequence)
+        if self.nan:
+            return [replace(s, force=np.full(3, math.nan)) for s in samples]
+        return samples
 
     def is_stale(self, now: float | None = None) -> bool:
         return bool(self.inner.is_stale(now))

@@ -375,6 +375,68 @@ def test_force_spike_aborts_within_one_cycle(loop: ControlLoop, cell: Cell, conf
     assert retract.status is PrimitiveStatus.SUCCEEDED, retract.reason
 
 
+# At 1 kHz about three samples arrive per 3.5 ms cycle, all decoded at its end; the spike
+# strikes the first sample decoded after its onset, so the cycle's newest one is clean.
+SPIKE_CONFIG = sim_config(
+    sim={"ft_rate_hz": 1000, "faults": {"wrench_spike": {"rate": 1.0, "count": 1, "onset_s": 0.1}}}
+)
+
+
+@pytest.mark.parametrize("config", [SPIKE_CONFIG])
+def test_a_spike_between_two_cycles_aborts_though_the_newest_sample_is_safe(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    handle = loop.run(
+        MoveTo(cell.robot.read_pose() @ make_transform(translation=[0.0, 0.0, 50.0]), config)
+    )
+    spiked: list[Wrench] = []
+    while not spiked:
+        loop.step(1)
+        spiked = [w for w in cell.ft_sensor.samples_since(0) if w.pressing_force > 100.0]
+    assert handle.status is PrimitiveStatus.RUNNING
+    latest = cell.ft_sensor.latest()
+    assert latest is not None and latest.pressing_force < 5.0
+    assert len(spiked) == 1 and spiked[0].sequence < latest.sequence
+    loop.step(1)
+    assert handle.status is PrimitiveStatus.FAILED and handle.safety
+    assert f"sample {spiked[0].sequence} at t=" in handle.reason
+    assert "above safety.max_force_n" in handle.reason
+    while loop.moving:
+        loop.step(1)
+
+
+def test_an_unsafe_sample_between_motions_is_a_safety_fault(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    loop.step(5)
+    assert loop.safety_fault is None
+    cell.ground_truth.inject_force(25.0, 0.01)
+    loop.step(4)
+    fault = loop.safety_fault
+    assert fault is not None and fault.primitive == "Hold"
+    assert "above safety.max_force_n" in fault.reason
+    cell.ground_truth.inject_force(40.0, 0.01)
+    loop.step(4)
+    assert loop.safety_fault == fault, "the first fault between motions is the one kept"
+
+
+@pytest.mark.parametrize("config", [sim_config(cell={"ft": {"history": 4}})])
+def test_samples_the_sensor_no_longer_holds_abort_the_primitive(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    handle = loop.run(GuardedDescend(config))
+    loop.step(10)
+    assert handle.status is PrimitiveStatus.RUNNING
+    # The world goes on while the loop stalls for longer than the driver's history lasts.
+    assert cell.advance is not None
+    cell.advance(10 * config.cell.cycle_time_s)
+    loop.step(1)
+    assert handle.status is PrimitiveStatus.FAILED and handle.safety
+    assert re.search(r"\d+ force-torque samples went unchecked \(after sample \d+", handle.reason)
+    while loop.moving:
+        loop.step(1)
+
+
 def test_stale_force_data_aborts_the_primitive(
     loop: ControlLoop, cell: Cell, config: Config
 ) -> None:
@@ -445,6 +507,9 @@ class QuietSensor:
 
     def __init__(self) -> None:
         self._clock = WallClock()
+
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        return [self.latest()]
 
     def latest(self) -> Wrench:
         return Wrench(np.zeros(3), np.zeros(3), self._clock.now())

@@ -55,6 +55,9 @@ class PlateSensor:
         self._robot, self._clock, self._stiffness = robot, clock, stiffness
         self.biased = False
 
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        return [self.latest()]
+
     def latest(self) -> Wrench:
         depth = max(0.0, PLATE_Z - float(self._robot.pose[2, 3]))
         force = np.array([0.0, 0.0, -self._stiffness * depth])

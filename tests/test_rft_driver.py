@@ -353,6 +353,28 @@ def test_reassembly_drops_a_reordered_or_broken_sample_and_recovers(make_rig: Ri
     assert [round(w.force[0] * 50) for w in rig.sensor.history] == [1, 3, 5, 7]
     assert [round(w.torque[2] * 1000) for w in rig.sensor.history] == [1, 3, 5, 7]
     assert rig.sensor.counters == RFTCounters(frames=12, samples=4, malformed=2, order_breaks=2)
+    # Samples are numbered as decoded: a lost one leaves no gap, the reader saw none of it.
+    assert [w.sequence for w in rig.sensor.samples_since(0)] == [1, 2, 3, 4]
+    assert [round(w.force[0] * 50) for w in rig.sensor.samples_since(2)] == [5, 7]
+    assert rig.sensor.samples_since(4) == []
+
+
+def test_samples_since_gives_what_the_history_holds_and_shows_the_gap(
+    make_rig: RigFactory,
+) -> None:
+    rig = make_rig(history=3)
+    rig.sensor.start()
+    for _ in range(10):
+        rig.cycle()
+    latest = rig.sensor.latest()
+    assert latest is not None and latest.sequence == rig.sensor.counters.samples
+    held = rig.sensor.samples_since(0)
+    assert [w.sequence for w in held] == [latest.sequence - 2, latest.sequence - 1, latest.sequence]
+    assert held[-1] is latest
+    rig.sensor.bias()
+    rig.cycle()
+    after = rig.sensor.samples_since(latest.sequence)
+    assert [w.sequence for w in after] == [latest.sequence + 1], "a tare does not renumber"
 
 
 def test_reassembly_under_random_reordering_and_drops(make_rig: RigFactory) -> None:

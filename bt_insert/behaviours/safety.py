@@ -1,4 +1,5 @@
-"""The force guard: runs beside the work and halts everything on a safety event."""
+"""The force guard: runs beside the work and halts everything on a safety event or a
+device fault."""
 
 from __future__ import annotations
 
@@ -11,10 +12,14 @@ from bt_insert.motion.control_loop import safety_violation
 
 
 class ForceGuard(ContextBehaviour):
-    """RUNNING while forces are within limits and data is fresh; FAILURE otherwise.
+    """RUNNING while forces are within limits, data is fresh and no device failed;
+    FAILURE otherwise.
 
     The control loop aborts motion within the cycle in which a limit is crossed; this
     guard turns that into the tree's failure and catches what happens between motions.
+    A device or service fault in any behaviour (a camera without frames, a scorer that
+    timed out) ends the run too: the episode is a fault whatever follows, so the arm
+    must not go on to the next hypothesis.
     """
 
     def __init__(self, name: str = "Force Guard") -> None:
@@ -27,8 +32,11 @@ class ForceGuard(ContextBehaviour):
         sensor = context.cell.ft_sensor
         latest = None
         event = context.loop.safety_fault
+        device = next((e for e in context.errors if e.device_fault), None)
         if event is not None:
             reason: str | None = f"{event.primitive}: {event.reason}"
+        elif device is not None:
+            reason = f"device fault in {device.behaviour}: {device.message}"
         else:
             try:
                 latest = sensor.latest()

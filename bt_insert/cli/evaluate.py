@@ -123,6 +123,7 @@ def cmd_eval_faults(args: argparse.Namespace) -> int:
             backend=backend,
             base=load_config(args.config),
             max_onset_s=args.max_onset,
+            max_perception_onset_s=args.max_perception_onset,
         )
     print(format_table(results))
     for role, path in files.items():
@@ -342,6 +343,13 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         type=float,
         default=20.0,
         help="latest fault onset drawn, simulated seconds (default 20)",
+    )
+    faults.add_argument(
+        "--max-perception-onset",
+        type=float,
+        default=6.0,
+        help="latest onset drawn for the camera, scorer and background-job faults, whose "
+        "opportunities all come while the cell perceives (default 6)",
     )
     add_backend_arguments(faults)
     faults.add_argument(

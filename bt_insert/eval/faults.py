@@ -55,6 +55,17 @@ DEVICE_FAULTS = ("camera_missing", "camera_empty_depth", "scorer_timeout")
 BEHAVIOUR_FAULTS = ("scorer_error", "worker_exception")
 """Kinds that are a bug in one behaviour: it fails (listed in ``behaviour_errors``), and
 the tree goes on with its next hypothesis, so the episode ends in 0 or 1, never in 3."""
+PERCEPTION_FAULTS = (
+    "camera_missing",
+    "camera_empty_depth",
+    "camera_invalid_depth",
+    "scorer_timeout",
+    "scorer_error",
+    "worker_exception",
+)
+"""Kinds whose opportunities (captures, queries, background jobs) all come while the cell
+perceives, in the first seconds of an episode: their onsets and rates are drawn so that
+most of them strike (see :func:`draw_campaign`)."""
 STATUS_FILES = ("summary.json", "ticks.jsonl", "tree.dot", "tree.txt")
 RENDERED_FILES = ("tree.svg", "tree.png")
 """Written when graphviz's ``dot`` is installed."""
@@ -174,13 +185,17 @@ def draw_campaign(
     pegs: Sequence[str],
     kinds: Sequence[str] = tuple(FAULT_KINDS),
     max_onset_s: float = 20.0,
+    max_perception_onset_s: float = 6.0,
 ) -> list[FaultEpisodeSpec]:
     """Draws the campaign's episodes.
 
     Kinds take turns (each block of ``len(kinds)`` episodes has every kind once, in a
     drawn order), so every kind is exercised evenly. The rate is log-uniform between 1 %
     and 100 % of the opportunities; the count is 1, 3 or unlimited; the onset is uniform
-    over ``[0, max_onset_s]``; a lasting fault holds 5 ms to 1 s.
+    over ``[0, max_onset_s]``; a lasting fault holds 5 ms to 1 s. A kind of
+    :data:`PERCEPTION_FAULTS` has a handful of opportunities, all early: its onset is
+    uniform over ``[0, max_perception_onset_s]`` and its rate log-uniform between 10 %
+    and 100 %, or most episodes of it would test nothing.
 
     Args:
         episodes: Number of episodes (>= 1).
@@ -188,6 +203,7 @@ def draw_campaign(
         pegs: Pegs to draw from (hole names).
         kinds: Fault kinds to draw from.
         max_onset_s: Latest onset drawn.
+        max_perception_onset_s: Latest onset drawn for :data:`PERCEPTION_FAULTS`.
 
     Returns:
         The specs.
@@ -202,8 +218,12 @@ def draw_campaign(
         raise InputError(f"--kind: unknown fault kinds {unknown} (kinds: {', '.join(FAULT_KINDS)})")
     if not pegs:
         raise InputError("the fault campaign needs at least one peg")
-    if not (math.isfinite(max_onset_s) and 0.0 <= max_onset_s <= 3600.0):
-        raise InputError(f"--max-onset must be in [0, 3600] s, got {max_onset_s}")
+    for flag, value in (
+        ("--max-onset", max_onset_s),
+        ("--max-perception-onset", max_perception_onset_s),
+    ):
+        if not (math.isfinite(value) and 0.0 <= value <= 3600.0):
+            raise InputError(f"{flag} must be in [0, 3600] s, got {value}")
     rng = np.random.default_rng(seed)
     specs: list[FaultEpisodeSpec] = []
     order: list[str] = []
@@ -211,14 +231,17 @@ def draw_campaign(
         if not order:
             order = [kinds[i] for i in rng.permutation(len(kinds))]
         kind = order.pop()
+        early = kind in PERCEPTION_FAULTS
         specs.append(
             FaultEpisodeSpec(
                 index=index,
                 seed=seed * SEED_STRIDE + index,
                 peg=pegs[int(rng.integers(len(pegs)))],
                 kind=kind,
-                rate=round(float(10.0 ** rng.uniform(-2.0, 0.0)), 4),
-                onset_s=round(float(rng.uniform(0.0, max_onset_s)), 3),
+                rate=round(float(10.0 ** rng.uniform(-1.0 if early else -2.0, 0.0)), 4),
+                onset_s=round(
+                    float(rng.uniform(0.0, max_perception_onset_s if early else max_onset_s)), 3
+                ),
                 count=int(rng.choice([1, 3, 0])),
                 duration_s=round(float(10.0 ** rng.uniform(math.log10(0.005), 0.0)), 4),
             )
@@ -627,6 +650,7 @@ def run_campaign(
     backend: Backend | int = 1,
     base: Config | None = None,
     max_onset_s: float = 20.0,
+    max_perception_onset_s: float = 6.0,
     progress: bool = True,
 ) -> tuple[dict[str, Any], dict[str, Path]]:
     """The ``bt-insert eval faults`` command: run, judge, write results and the table.
@@ -642,6 +666,7 @@ def run_campaign(
             local worker processes (1: this process).
         base: Configuration to start from; defaults when None.
         max_onset_s: Latest onset drawn.
+        max_perception_onset_s: Latest onset drawn for :data:`PERCEPTION_FAULTS`.
         progress: Show a progress bar on stderr.
 
     Returns:
@@ -657,12 +682,20 @@ def run_campaign(
     unknown = [p for p in chosen if p not in names]
     if unknown:
         raise InputError(f"--peg: scene {scene!r} has no holes {unknown} (holes: {names})")
-    specs = draw_campaign(episodes, seed, chosen, tuple(kinds or FAULT_KINDS), max_onset_s)
+    specs = draw_campaign(
+        episodes, seed, chosen, tuple(kinds or FAULT_KINDS), max_onset_s, max_perception_onset_s
+    )
     configs = [episode_config(base, scene, spec) for spec in specs]
     out = prepare_dir(Path(out_dir), role="--out")
     folders = [out / "episodes" / spec.folder for spec in specs]
     files = {"results": out / "results.json", "table": out / "summary.txt"}
-    header = {"scene": scene, "seed": seed, "kinds": list(kinds or FAULT_KINDS)}
+    header = {
+        "scene": scene,
+        "seed": seed,
+        "kinds": list(kinds or FAULT_KINDS),
+        "max_onset_s": max_onset_s,
+        "max_perception_onset_s": max_perception_onset_s,
+    }
     verdicts: list[FaultVerdict | None] = [None] * len(specs)
     wall0 = time.perf_counter()
 

@@ -31,6 +31,7 @@ import os
 import threading
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -173,10 +174,25 @@ def safety_violation(
     Returns:
         The reason naming the value and the limit, or None when all is well.
     """
-    safety = config.safety
     if wrench is None or stale:
         age = "no sample yet" if wrench is None else f"last sample at t={wrench.timestamp:.4f} s"
-        return f"force-torque data stale ({age}; limit {safety.stale_periods} sensor periods)"
+        limit = config.safety.stale_periods
+        return f"force-torque data stale ({age}; limit {limit} sensor periods)"
+    return sample_violation(wrench, config, check_force)
+
+
+def sample_violation(wrench: Wrench, config: Config, check_force: bool) -> str | None:
+    """Applies the safety rules on values to one sample (not its age).
+
+    Args:
+        wrench: The sample.
+        config: Full configuration (``safety`` section).
+        check_force: Whether the force and torque limits apply (not while backing off).
+
+    Returns:
+        The reason naming the value and the limit, or None when the sample is safe.
+    """
+    safety = config.safety
     values = np.concatenate([np.ravel(wrench.force), np.ravel(wrench.torque)])
     if values.shape != (6,) or not np.all(np.isfinite(values)):
         # Checked even while backing off: a NaN sample means the sensor cannot be trusted.
@@ -218,6 +234,7 @@ class ControlLoop:
         self._brake: Stop | None = None
         self._brake_requested = False
         self._safety_fault: SafetyEvent | None = None
+        self._checked_sequence = 0
         self._cycles = 0
         self._missed_deadlines = 0
         self._lateness: deque[float] = deque(maxlen=_TIMING_HISTORY)
@@ -427,6 +444,9 @@ class ControlLoop:
         now = cell.clock.now()
         try:
             measured = np.asarray(cell.robot.read_pose(), dtype=float)
+            # Every sample since the last cycle is checked, not only the newest: the sensor
+            # may outpace the loop, and one saturated or NaN sample is a fault.
+            arrived = cell.ft_sensor.samples_since(self._checked_sequence)
             wrench = cell.ft_sensor.latest()
             stale = cell.ft_sensor.is_stale(now)
         except Exception as error:
@@ -438,7 +458,7 @@ class ControlLoop:
             self._device_fault("robot reported a pose that is not finite", None, now)
             return
         with self._lock:
-            state = self._compute(now, measured, wrench, stale)
+            state = self._compute(now, measured, wrench, arrived, stale)
             self._state = state
             self._cycles += 1
             if not self.moving:
@@ -465,8 +485,30 @@ class ControlLoop:
         with self._lock:
             self._abort_active(now, what, safety=True)
 
+    def _arrived_violation(self, arrived: Sequence[Wrench], check_force: bool) -> str | None:
+        """The first unsafe sample among those that arrived since the last cycle."""
+        checked = self._checked_sequence
+        if arrived:
+            self._checked_sequence = arrived[-1].sequence
+            skipped = arrived[0].sequence - checked - 1
+            if checked > 0 and skipped > 0:
+                return (
+                    f"{skipped} force-torque samples went unchecked "
+                    f"(after sample {checked}; the sensor no longer holds them)"
+                )
+        for sample in arrived:
+            reason = sample_violation(sample, self._config, check_force)
+            if reason is not None:
+                return f"sample {sample.sequence} at t={sample.timestamp:.4f} s: {reason}"
+        return None
+
     def _compute(
-        self, now: float, measured: FloatArray, wrench: Wrench | None, stale: bool
+        self,
+        now: float,
+        measured: FloatArray,
+        wrench: Wrench | None,
+        arrived: Sequence[Wrench],
+        stale: bool,
     ) -> MotionState:
         previous = self._require_state()
         if self._pending is not None:
@@ -484,9 +526,18 @@ class ControlLoop:
                 self._active = (primitive, handle)
                 self._brake = None
                 self._brake_requested = False
-        if self._active is not None:
+        if self._active is None:
+            # Between motions the values still count (the force guard sees only the
+            # samples present at its ticks); the first such fault is the one kept.
+            violation = self._arrived_violation(arrived, check_force=True)
+            if violation is not None and self._safety_fault is None:
+                self._abort_active(now, violation, safety=True)
+        else:
             primitive, handle = self._active
-            violation = safety_violation(wrench, stale, self._config, not primitive.relieves_force)
+            check_force = not primitive.relieves_force
+            violation = self._arrived_violation(arrived, check_force) or safety_violation(
+                wrench, stale, self._config, check_force
+            )
             if violation is not None:
                 self._abort_active(now, violation, safety=True)
             else:

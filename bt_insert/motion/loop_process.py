@@ -111,7 +111,7 @@ class _Block:
 
 
 _POSE = 16
-_WRENCH = 9  # force, torque, timestamp, overload bits, stale
+_WRENCH = 10  # force, torque, timestamp, overload bits, stale, sequence
 _STATUS = 5 + 16 + 6 + 6  # cycles, missed, realtime, moving, started, then the MotionState
 _BLOCKS = (_POSE, _WRENCH, _STATUS)
 
@@ -139,13 +139,16 @@ class _SharedState:
 
 def _encode_wrench(wrench: Wrench, stale: bool) -> FloatArray:
     bits = sum(1 << index for index, axis in enumerate(AXES) if axis in wrench.overload)
-    return np.concatenate([wrench.force, wrench.torque, [wrench.timestamp, bits, float(stale)]])
+    tail = [wrench.timestamp, bits, float(stale), float(wrench.sequence)]
+    return np.concatenate([wrench.force, wrench.torque, tail])
 
 
 def _decode_wrench(values: FloatArray) -> tuple[Wrench, bool]:
     bits = int(values[7])
     overload = tuple(axis for index, axis in enumerate(AXES) if bits & (1 << index))
-    wrench = Wrench(values[0:3].copy(), values[3:6].copy(), float(values[6]), overload)
+    wrench = Wrench(
+        values[0:3].copy(), values[3:6].copy(), float(values[6]), overload, int(values[9])
+    )
     return wrench, bool(values[8])
 
 
@@ -183,6 +186,9 @@ class _PublishingSensor:
     def latest(self) -> Wrench | None:
         self._latest = self._sensor.latest()
         return self._latest
+
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        return self._sensor.samples_since(sequence)
 
     def is_stale(self, now: float | None = None) -> bool:
         stale = self._sensor.is_stale(now)
@@ -716,6 +722,16 @@ class ProcessFTSensor:
         """The sample the loop read in its last cycle, or None before the first."""
         values = self._loop._read("wrench")
         return None if values is None else _decode_wrench(values)[0]
+
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        """The loop's last sample when it is newer than ``sequence``; the loop itself
+        checks every sample in the control process.
+
+        Args:
+            sequence: The last sample already seen.
+        """
+        latest = self.latest()
+        return [latest] if latest is not None and latest.sequence > sequence else []
 
     def is_stale(self, now: float | None = None) -> bool:
         """Whether the loop found the data stale in its last cycle (``now`` is not used)."""

@@ -57,7 +57,7 @@ def remove_specks(mask: Mask, min_pixels: int) -> Mask:
     small[0] = False
     if not small.any():
         return mask.copy()
-    return np.asarray(mask & ~small[labels])
+    return np.asarray(mask & ~small[np.asarray(labels)])
 
 
 def close_mask(mask: Mask, radius_px: int) -> Mask:

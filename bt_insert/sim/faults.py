@@ -367,7 +367,8 @@ class FaultyDeviceBus(can.BusABC):
 class NaNWrenchSensor:
     """The host side of the F/T link handing out NaN wrenches when the fault strikes.
 
-    Each sample decoded is one opportunity; a hit replaces that sample until the next.
+    Each sample decoded is one opportunity; a hit turns that sample NaN for every reader
+    (:meth:`latest` and :meth:`samples_since`).
 
     Args:
         sensor: The driver.
@@ -377,26 +378,34 @@ class NaNWrenchSensor:
     def __init__(self, sensor: Any, injector: FaultInjector) -> None:
         self._sensor = sensor
         self._injector = injector
-        self._poisoned: float | None = None
+        self._drawn = 0
+        self._poisoned: set[int] = set()
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._sensor, name)
 
     def poll(self) -> int:
-        """Decodes the frames received; draws the fault for a new sample."""
-        before = self._sensor.latest()
+        """Decodes the frames received; draws the fault for every new sample."""
         count = int(self._sensor.poll())
-        latest = self._sensor.latest()
-        if latest is not None and latest is not before and self._injector.strikes("wrench_nan"):
-            self._poisoned = latest.timestamp
+        for sample in self._sensor.samples_since(self._drawn):
+            self._drawn = sample.sequence
+            if self._injector.strikes("wrench_nan"):
+                self._poisoned.add(sample.sequence)
         return count
 
     def latest(self) -> Wrench | None:
         """The newest sample, NaN when the fault struck it."""
         latest: Wrench | None = self._sensor.latest()
-        if latest is None or self._poisoned != latest.timestamp:
-            return latest
-        return replace(latest, force=np.full(3, math.nan), torque=np.full(3, math.nan))
+        return None if latest is None else self._poison(latest)
+
+    def samples_since(self, sequence: int) -> list[Wrench]:
+        """The held samples after ``sequence``, NaN where the fault struck."""
+        return [self._poison(sample) for sample in self._sensor.samples_since(sequence)]
+
+    def _poison(self, sample: Wrench) -> Wrench:
+        if sample.sequence not in self._poisoned:
+            return sample
+        return replace(sample, force=np.full(3, math.nan), torque=np.full(3, math.nan))
 
 
 class FaultyCamera:
