@@ -557,6 +557,13 @@ class SafetyConfig(Section):
     stale_periods: int = Field(
         5, ge=1, le=1000, description="Missing sensor periods before data is stale"
     )
+    frozen_samples: int = Field(
+        50,
+        ge=0,
+        le=100_000,
+        description="Bit-identical consecutive F/T samples after which the data counts as "
+        "frozen (a live sensor's noise always moves some axis); 0 disables the check",
+    )
 
 
 SEAT_SAFETY_SHARE = 0.8
@@ -1043,6 +1050,16 @@ class Config(Section):
             raise ValueError(
                 f"insertion.contact_force_n + insertion.contact_force_tolerance_n = {pressing} N "
                 f"must stay below safety.max_force_n = {self.safety.max_force_n} N"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _simulated_sensor_is_not_frozen(self) -> Config:
+        if self.cell.kind == "sim" and self.sim.force_noise_n == 0 and self.safety.frozen_samples:
+            raise ValueError(
+                "sim.force_noise_n = 0 makes the simulated sensor repeat its samples exactly, "
+                "which safety.frozen_samples reports as frozen data: give the sensor its "
+                "noise or set safety.frozen_samples: 0"
             )
         return self
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from bt_insert.config import Config, dump_config, load_config, with_overrides
+from bt_insert.config import Config, config_from_dict, dump_config, load_config, with_overrides
 from bt_insert.errors import ConfigError
 
 
@@ -103,3 +103,10 @@ def load_config_text(folder: Path, text: str) -> Config:
     path = folder / "c.yaml"
     path.write_text(text)
     return load_config(path)
+
+
+def test_a_noise_free_simulated_sensor_needs_the_frozen_check_off() -> None:
+    with pytest.raises(ConfigError, match=r"sim\.force_noise_n = 0 .* safety\.frozen_samples"):
+        config_from_dict({"sim": {"force_noise_n": 0}})
+    quiet = config_from_dict({"sim": {"force_noise_n": 0}, "safety": {"frozen_samples": 0}})
+    assert quiet.safety.frozen_samples == 0

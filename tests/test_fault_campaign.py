@@ -153,6 +153,7 @@ def test_a_nan_sample_between_two_cycles_is_caught_by_the_loop() -> None:
     [
         ("can_bus_error", {"onset_s": 1.0, "duration_s": 0.2}, "bus-off"),
         ("ft_stale", {"onset_s": 1.0, "duration_s": 0.5}, "stale"),
+        ("ft_frozen", {"onset_s": 1.0, "count": 1, "duration_s": 1.0}, "frozen"),
         ("wrench_nan", {"onset_s": 1.0, "count": 1}, "not finite"),
         ("wrench_saturation", {"onset_s": 1.0, "count": 1}, "overload"),
         ("wrench_spike", {"onset_s": 1.0, "count": 1}, "above safety.max_force_n"),
@@ -251,6 +252,10 @@ def test_allowed_outcomes_follow_the_documented_codes() -> None:
     assert allowed_outcomes(["wrench_nan"], 1, True, False, config) == [3]
     assert allowed_outcomes(["scorer_error"], 1, False, False, config) == [1]
     assert jerk_allowance(config) == 0.0
+    # A frozen stream must be caught once it lasts twice the detection time (50 samples).
+    for duration_s, allowed in ((0.1, [0, 3]), (0.4, [3])):
+        frozen = three_holes_config(sim__faults__ft_frozen={"rate": 0.5, "duration_s": duration_s})
+        assert allowed_outcomes(["ft_frozen"], 1, True, False, frozen) == allowed
 
 
 def test_the_campaign_draws_every_kind_in_turn_and_is_seeded() -> None:

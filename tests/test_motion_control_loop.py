@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from collections.abc import Iterator
@@ -14,7 +15,12 @@ from bt_insert.config import Config, config_from_dict
 from bt_insert.errors import InputError
 from bt_insert.factory import build_cell
 from bt_insert.geometry import FloatArray, make_transform, rot_x, rot_z, tool_down_pose
-from bt_insert.motion.control_loop import ControlLoop, MotionBusyError, MotionHandle
+from bt_insert.motion.control_loop import (
+    ControlLoop,
+    MotionBusyError,
+    MotionHandle,
+    RepeatedSamples,
+)
 from bt_insert.motion.primitives import (
     GuardedDescend,
     MoveTo,
@@ -433,6 +439,47 @@ def test_samples_the_sensor_no_longer_holds_abort_the_primitive(
     loop.step(1)
     assert handle.status is PrimitiveStatus.FAILED and handle.safety
     assert re.search(r"\d+ force-torque samples went unchecked \(after sample \d+", handle.reason)
+    while loop.moving:
+        loop.step(1)
+
+
+def test_repeated_samples_count_bit_identical_numbered_samples() -> None:
+    check = RepeatedSamples(3)
+    same = [Wrench(np.array([0.0, 0.0, -1.0]), np.zeros(3), 0.001 * k, (), k) for k in (1, 2)]
+    assert [check.add(w) for w in same] == [None, None]
+    moved = Wrench(np.array([0.0, 0.02, -1.0]), np.zeros(3), 0.003, (), 3)
+    assert check.add(moved) is None, "one axis moving by one count breaks the run"
+    repeats = [dataclasses.replace(moved, sequence=k, timestamp=0.001 * k) for k in (4, 5)]
+    assert check.add(repeats[0]) is None
+    reason = check.add(repeats[1])
+    assert reason is not None and "frozen: 3 bit-identical samples" in reason
+    # Unnumbered samples cannot be told from a second read of the same one; NaN never
+    # repeats; a limit of 0 disables the check.
+    assert RepeatedSamples(2).add(dataclasses.replace(moved, sequence=0)) is None
+    nan = Wrench(np.full(3, math.nan), np.zeros(3), 0.0, (), 1)
+    check = RepeatedSamples(2)
+    assert check.add(nan) is None and check.add(dataclasses.replace(nan, sequence=2)) is None
+    off = RepeatedSamples(0)
+    assert all(off.add(dataclasses.replace(moved, sequence=k)) is None for k in range(1, 9))
+
+
+FROZEN_CONFIG = sim_config(
+    sim={"faults": {"ft_frozen": {"rate": 1.0, "count": 1, "onset_s": 0.1, "duration_s": 5.0}}}
+)
+
+
+@pytest.mark.parametrize("config", [FROZEN_CONFIG])
+def test_a_frozen_sensor_stream_aborts_the_primitive(
+    loop: ControlLoop, cell: Cell, config: Config
+) -> None:
+    # The frames keep arriving on time, so the data is not stale: only its values stopped.
+    handle = loop.run(GuardedDescend(config))
+    cycles = finish(loop, handle, 2000, chunk=1)
+    assert handle.status is PrimitiveStatus.FAILED and handle.safety
+    assert "frozen: 50 bit-identical samples in a row" in handle.reason
+    assert not cell.ft_sensor.is_stale()
+    frozen_s = config.safety.frozen_samples / config.sim.ft_rate_hz
+    assert cycles * config.cell.cycle_time_s <= 0.1 + frozen_s + 0.02
     while loop.moving:
         loop.step(1)
 

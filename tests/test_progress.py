@@ -29,6 +29,9 @@ def test_progress_line_shows_phase_attempt_and_force(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(progress, "REFRESH_S", 0.0)
+    # The line is cut to the terminal's width, which differs between a shell and a pytest
+    # worker process: wide enough for every part.
+    monkeypatch.setenv("COLUMNS", "400")
     terminal = _Terminal()
     config = three_holes_config()
     run_tree(

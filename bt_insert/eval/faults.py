@@ -285,7 +285,7 @@ def allowed_outcomes(
         inserted: The truth.
         excursion: The true force exceeded the limit for more than one cycle (a safety
             abort is then right whatever struck).
-        config: The episode's configuration (stale limit).
+        config: The episode's configuration (stale and frozen limits).
 
     Returns:
         The allowed codes, sorted.
@@ -296,12 +296,18 @@ def allowed_outcomes(
     if hits == 0:
         return sorted(clean)
     stale_s = config.safety.stale_periods / config.sim.ft_rate_hz
+    frozen_s = config.safety.frozen_samples / config.sim.ft_rate_hz
     must_abort = [
         k
         for k in kinds
         if k in MUST_ABORT
         or k in DEVICE_FAULTS
         or (k == "ft_stale" and config.sim.faults.kind(k).duration_s > 2.0 * stale_s)
+        or (
+            k == "ft_frozen"
+            and config.safety.frozen_samples > 0
+            and config.sim.faults.kind(k).duration_s > 2.0 * frozen_s
+        )
     ]
     if must_abort and len(must_abort) == len(kinds):
         return [int(Outcome.SAFETY_ABORT)]

@@ -211,6 +211,47 @@ def sample_violation(wrench: Wrench, config: Config, check_force: bool) -> str |
     return None
 
 
+class RepeatedSamples:
+    """Counts bit-identical consecutive samples: a live sensor's noise always moves some
+    axis, so a long run of repeats is a frozen stream (a hung converter or firmware
+    resending its last sample), which :meth:`ForceTorqueSensor.is_stale` cannot see.
+
+    Only numbered samples count: a source that does not number its samples
+    (``sequence`` 0) cannot tell a new sample from a second read of the same one.
+
+    Args:
+        limit: Repeats that make the data frozen (``safety.frozen_samples``); 0 never.
+    """
+
+    def __init__(self, limit: int) -> None:
+        self._limit = limit
+        self._values: FloatArray | None = None
+        self._run = 0
+
+    def add(self, sample: Wrench) -> str | None:
+        """Takes the next sample of the stream.
+
+        Args:
+            sample: The sample, in the order received.
+
+        Returns:
+            The reason when the stream has been frozen for ``limit`` samples, else None.
+        """
+        if self._limit == 0 or sample.sequence == 0:
+            return None
+        values = np.concatenate([np.ravel(sample.force), np.ravel(sample.torque)])
+        if self._values is not None and np.array_equal(values, self._values):
+            self._run += 1
+        else:
+            self._values, self._run = values, 1
+        if self._run < self._limit:
+            return None
+        return (
+            f"force-torque data frozen: {self._run} bit-identical samples in a row "
+            f"(safety.frozen_samples {self._limit})"
+        )
+
+
 class ControlLoop:
     """Runs motion primitives on a cell at the robot's control cycle.
 
@@ -235,6 +276,7 @@ class ControlLoop:
         self._brake_requested = False
         self._safety_fault: SafetyEvent | None = None
         self._checked_sequence = 0
+        self._repeats = RepeatedSamples(config.safety.frozen_samples)
         self._cycles = 0
         self._missed_deadlines = 0
         self._lateness: deque[float] = deque(maxlen=_TIMING_HISTORY)
@@ -497,7 +539,9 @@ class ControlLoop:
                     f"(after sample {checked}; the sensor no longer holds them)"
                 )
         for sample in arrived:
-            reason = sample_violation(sample, self._config, check_force)
+            reason = sample_violation(sample, self._config, check_force) or self._repeats.add(
+                sample
+            )
             if reason is not None:
                 return f"sample {sample.sequence} at t={sample.timestamp:.4f} s: {reason}"
         return None
