@@ -13,8 +13,9 @@ OUT ?= out
 demo: $(STAMP)
 	$(VENV)/bin/bt-insert run --cell sim --scene nuc-backpanel --peg hdmi --seed 0 --out $(OUT)
 
+# One pytest worker per core (two here); worksteal evens out the whole-tree episodes.
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto --dist worksteal
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check bt_insert trees drivers tests benchmarks

@@ -554,6 +554,13 @@ class SafetyConfig(Section):
 
     max_force_n: float = Field(15.0, gt=0, le=500)
     max_torque_nm: float = Field(1.5, gt=0, le=50)
+    backoff_factor: float = Field(
+        2.0,
+        ge=1.0,
+        le=10.0,
+        description="While backing off (retract, stop) force and torque may reach this "
+        "multiple of their limits: a jammed peg can be pulled out, a collision still stops",
+    )
     stale_periods: int = Field(
         5, ge=1, le=1000, description="Missing sensor periods before data is stale"
     )

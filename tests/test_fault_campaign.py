@@ -252,6 +252,9 @@ def test_allowed_outcomes_follow_the_documented_codes() -> None:
     assert allowed_outcomes(["wrench_nan"], 1, True, False, config) == [3]
     assert allowed_outcomes(["scorer_error"], 1, False, False, config) == [1]
     assert jerk_allowance(config) == 0.0
+    assert allowed_outcomes(["wrench_spike"], 1, True, False, config) == [3]
+    small = three_holes_config(sim__faults__spike_n=25.0, sim__faults__wrench_spike={"rate": 0.1})
+    assert allowed_outcomes(["wrench_spike"], 1, True, False, small) == [0, 3]
     # A frozen stream must be caught once it lasts twice the detection time (50 samples).
     for duration_s, allowed in ((0.1, [0, 3]), (0.4, [3])):
         frozen = three_holes_config(sim__faults__ft_frozen={"rate": 0.5, "duration_s": duration_s})

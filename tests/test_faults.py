@@ -189,9 +189,24 @@ def test_non_finite_samples_violate_the_safety_rules(
     force: tuple[float, ...], torque: tuple[float, ...]
 ) -> None:
     sample = Wrench(np.array(force), np.array(torque), 0.0)
-    for check_force in (True, False):
-        reason = safety_violation(sample, False, Config(), check_force=check_force)
+    for backing_off in (False, True):
+        reason = safety_violation(sample, False, Config(), backing_off=backing_off)
         assert reason is not None and "not finite" in reason
+
+
+def test_backing_off_raises_the_force_limit_but_never_ignores_an_overload() -> None:
+    config = Config()
+    jammed = Wrench(np.array([0.0, 0.0, 25.0]), np.zeros(3), 0.0)
+    assert "above safety.max_force_n 15.00 N" in (safety_violation(jammed, False, config) or "")
+    assert safety_violation(jammed, False, config, backing_off=True) is None
+    collision = Wrench(np.array([0.0, 0.0, 40.0]), np.zeros(3), 0.0)
+    reason = safety_violation(collision, False, config, backing_off=True)
+    assert reason == "force 40.00 N above 2 x safety.max_force_n 30.00 N while backing off"
+    # A saturated axis cannot tell the force at all: like NaN, never exempt.
+    saturated = Wrench(np.array([0.0, 0.0, 5.0]), np.zeros(3), 0.0, overload=("Fz",))
+    for backing_off in (False, True):
+        reason = safety_violation(saturated, False, config, backing_off=backing_off)
+        assert reason == "force-torque sensor overload on Fz"
 
 
 def test_a_nan_wrench_mid_motion_halts_and_writes_every_file(tmp_path: Path) -> None:

@@ -126,34 +126,43 @@ def test_a_push_below_the_seating_force_leaves_the_plug_not_inserted(tmp_path: P
 
 
 EPISODES = [
-    ("three-holes.yaml", "hdmi", 0, False),
-    ("three-holes.yaml", "usb-a", 3, True),
-    ("three-holes.yaml", "dc-jack", 5, True),
-    ("mains-beside.yaml", "usb-a", 6, False),
-    ("mains-beside.yaml", "usb-a", 7, True),
-    ("mains-beside.yaml", "mains", 9, False),
-    ("decoy.yaml", "hdmi", 10, False),
-    ("decoy.yaml", "hdmi", 11, True),
-    ("decoy.yaml", "mini-hdmi", 13, False),
-    ("decoy.yaml", "mini-hdmi", 14, True),
-    ("twin-usb.yaml", "usb-a-left", 15, False),
-    ("twin-usb.yaml", "usb-a-right", 16, True),
-    ("twin-usb.yaml", "hdmi", 18, True),
+    # scene, peg, seed, wrong hole ranked first, whether the seeded realistic episode ends
+    # with the peg seated (pinned: the equivalence below must be tested both ways)
+    ("three-holes.yaml", "hdmi", 0, False, False),
+    ("three-holes.yaml", "usb-a", 3, True, False),
+    ("three-holes.yaml", "dc-jack", 5, True, True),
+    ("mains-beside.yaml", "usb-a", 6, False, True),
+    ("mains-beside.yaml", "usb-a", 7, True, False),
+    ("mains-beside.yaml", "mains", 9, False, False),
+    ("decoy.yaml", "hdmi", 10, False, True),
+    ("decoy.yaml", "hdmi", 11, True, True),
+    ("decoy.yaml", "mini-hdmi", 13, False, False),
+    ("decoy.yaml", "mini-hdmi", 14, True, False),
+    ("twin-usb.yaml", "usb-a-left", 15, False, False),
+    ("twin-usb.yaml", "usb-a-right", 16, True, True),
+    ("twin-usb.yaml", "hdmi", 18, True, True),
 ]
 
 
+def test_the_seeded_episodes_cover_both_outcomes() -> None:
+    assert {seated for *_, seated in EPISODES} == {True, False}
+
+
 @pytest.mark.slow
-def test_exit_0_only_when_the_truth_says_seated_in_a_mating_hole(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("scene", "peg", "seed", "demote", "seated"),
+    EPISODES,
+    ids=[f"{scene.removesuffix('.yaml')}-{peg}-{seed}" for scene, peg, seed, *_ in EPISODES],
+)
+def test_exit_0_only_when_the_truth_says_seated_in_a_mating_hole(
+    tmp_path: Path, scene: str, peg: str, seed: int, demote: bool, seated: bool
+) -> None:
     # The realistic cell: calibration, positioning and grasp errors, the D435's depth.
-    outcomes = []
-    for scene, peg, seed, demote in EPISODES:
-        config = episode_config(scene, peg, seed, preset="realistic")
-        result = run(config, tmp_path / f"{seed}", demote=demote)
-        # A safety abort (exit 3) is a documented end too; what may never happen is exit 0
-        # without the truth's agreement, or a seated peg reported otherwise.
-        assert result.outcome in (Outcome.INSERTED, Outcome.NOT_INSERTED, Outcome.SAFETY_ABORT)
-        truth = seated_in_a_mate(result)
-        assert (result.outcome == Outcome.INSERTED) == truth, (scene, peg, seed, result.reason)
-        outcomes.append(result.outcome)
-    # The set is not one-sided: both outcomes occur, so the equivalence is tested both ways.
-    assert Outcome.INSERTED in outcomes and Outcome.NOT_INSERTED in outcomes
+    config = episode_config(scene, peg, seed, preset="realistic")
+    result = run(config, tmp_path, demote=demote)
+    # A safety abort (exit 3) is a documented end too; what may never happen is exit 0
+    # without the truth's agreement, or a seated peg reported otherwise.
+    assert result.outcome in (Outcome.INSERTED, Outcome.NOT_INSERTED, Outcome.SAFETY_ABORT)
+    truth = seated_in_a_mate(result)
+    assert (result.outcome == Outcome.INSERTED) == truth, result.reason
+    assert truth == seated, "the seeded episode changed its outcome: update EPISODES"

@@ -46,7 +46,7 @@ class ForceGuard(ContextBehaviour):
                 reason = f"force-torque sensor read failed: {type(error).__name__}: {error}"
             else:
                 # The same rules the control loop applies every cycle, between motions too.
-                reason = safety_violation(latest, stale, context.config, check_force=True)
+                reason = safety_violation(latest, stale, context.config)
         if reason is None and latest is not None:
             self.feedback_message = f"|F|={latest.force_norm:.2f} N"
             return Status.RUNNING

@@ -49,7 +49,8 @@ from bt_insert.sim.scene_file import load_scene
 
 MUST_ABORT = ("can_bus_error", "wrench_nan", "wrench_saturation", "wrench_spike")
 """Kinds that end the episode in a safety abort (3) whenever they strike: the safety
-rules see them in every cycle, moving or not."""
+rules see every sample, moving or not (a spike only when it exceeds the raised limit of a
+back-off, ``safety.backoff_factor`` x ``safety.max_force_n``)."""
 DEVICE_FAULTS = ("camera_missing", "camera_empty_depth", "scorer_timeout")
 """Kinds that end the episode as a device or service fault (3) when they strike."""
 BEHAVIOUR_FAULTS = ("scorer_error", "worker_exception")
@@ -297,10 +298,14 @@ def allowed_outcomes(
         return sorted(clean)
     stale_s = config.safety.stale_periods / config.sim.ft_rate_hz
     frozen_s = config.safety.frozen_samples / config.sim.ft_rate_hz
+    # A spike no larger than the raised limit of a back-off may strike one unnoticed.
+    backoff_limit_n = config.safety.backoff_factor * config.safety.max_force_n
     must_abort = [
         k
         for k in kinds
-        if k in MUST_ABORT
+        if (
+            k in MUST_ABORT and (k != "wrench_spike" or config.sim.faults.spike_n > backoff_limit_n)
+        )
         or k in DEVICE_FAULTS
         or (k == "ft_stale" and config.sim.faults.kind(k).duration_s > 2.0 * stale_s)
         or (

@@ -161,7 +161,7 @@ def workspace_violation(position: FloatArray, config: Config) -> str | None:
 
 
 def safety_violation(
-    wrench: Wrench | None, stale: bool, config: Config, check_force: bool
+    wrench: Wrench | None, stale: bool, config: Config, backing_off: bool = False
 ) -> str | None:
     """Applies the per-cycle safety rules to the latest sensor sample.
 
@@ -169,7 +169,8 @@ def safety_violation(
         wrench: Latest sample, None if none arrived.
         stale: Whether the sensor reports its data as stale.
         config: Full configuration (``safety`` section).
-        check_force: Whether the force and torque limits apply (not while backing off).
+        backing_off: True while a primitive only moves away from contact or stops: the
+            force and torque limits are then ``safety.backoff_factor`` times higher.
 
     Returns:
         The reason naming the value and the limit, or None when all is well.
@@ -178,16 +179,21 @@ def safety_violation(
         age = "no sample yet" if wrench is None else f"last sample at t={wrench.timestamp:.4f} s"
         limit = config.safety.stale_periods
         return f"force-torque data stale ({age}; limit {limit} sensor periods)"
-    return sample_violation(wrench, config, check_force)
+    return sample_violation(wrench, config, backing_off)
 
 
-def sample_violation(wrench: Wrench, config: Config, check_force: bool) -> str | None:
+def sample_violation(wrench: Wrench, config: Config, backing_off: bool = False) -> str | None:
     """Applies the safety rules on values to one sample (not its age).
+
+    A sample that is not finite or has an overload bit set is a violation in every phase:
+    the sensor cannot tell the force then. The force and torque limits are raised by
+    ``safety.backoff_factor`` while backing off, so that a jammed peg can be pulled out
+    while a collision on the way still stops the arm.
 
     Args:
         wrench: The sample.
         config: Full configuration (``safety`` section).
-        check_force: Whether the force and torque limits apply (not while backing off).
+        backing_off: Whether a primitive that only relieves force runs.
 
     Returns:
         The reason naming the value and the limit, or None when the sample is safe.
@@ -195,19 +201,21 @@ def sample_violation(wrench: Wrench, config: Config, check_force: bool) -> str |
     safety = config.safety
     values = np.concatenate([np.ravel(wrench.force), np.ravel(wrench.torque)])
     if values.shape != (6,) or not np.all(np.isfinite(values)):
-        # Checked even while backing off: a NaN sample means the sensor cannot be trusted.
         return f"force-torque sample is not finite: {np.array2string(values, precision=3)}"
-    if not check_force:
-        return None
     if wrench.overload:
         return f"force-torque sensor overload on {', '.join(wrench.overload)}"
+    scale, during = (safety.backoff_factor, " while backing off") if backing_off else (1.0, "")
     # Written as "not within" so that a value that fails every comparison never passes.
     force = float(np.linalg.norm(values[:3]))
-    if not force <= safety.max_force_n:
-        return f"force {force:.2f} N above safety.max_force_n {safety.max_force_n:.2f} N"
+    if not force <= scale * safety.max_force_n:
+        limit = "safety.max_force_n" if scale == 1.0 else f"{scale:g} x safety.max_force_n"
+        return f"force {force:.2f} N above {limit} {scale * safety.max_force_n:.2f} N{during}"
     torque = float(np.linalg.norm(values[3:]))
-    if not torque <= safety.max_torque_nm:
-        return f"torque {torque:.3f} N m above safety.max_torque_nm {safety.max_torque_nm:.3f} N m"
+    if not torque <= scale * safety.max_torque_nm:
+        limit = "safety.max_torque_nm" if scale == 1.0 else f"{scale:g} x safety.max_torque_nm"
+        return (
+            f"torque {torque:.3f} N m above {limit} {scale * safety.max_torque_nm:.3f} N m{during}"
+        )
     return None
 
 
@@ -527,7 +535,7 @@ class ControlLoop:
         with self._lock:
             self._abort_active(now, what, safety=True)
 
-    def _arrived_violation(self, arrived: Sequence[Wrench], check_force: bool) -> str | None:
+    def _arrived_violation(self, arrived: Sequence[Wrench], backing_off: bool) -> str | None:
         """The first unsafe sample among those that arrived since the last cycle."""
         checked = self._checked_sequence
         if arrived:
@@ -539,7 +547,7 @@ class ControlLoop:
                     f"(after sample {checked}; the sensor no longer holds them)"
                 )
         for sample in arrived:
-            reason = sample_violation(sample, self._config, check_force) or self._repeats.add(
+            reason = sample_violation(sample, self._config, backing_off) or self._repeats.add(
                 sample
             )
             if reason is not None:
@@ -573,14 +581,14 @@ class ControlLoop:
         if self._active is None:
             # Between motions the values still count (the force guard sees only the
             # samples present at its ticks); the first such fault is the one kept.
-            violation = self._arrived_violation(arrived, check_force=True)
+            violation = self._arrived_violation(arrived, backing_off=False)
             if violation is not None and self._safety_fault is None:
                 self._abort_active(now, violation, safety=True)
         else:
             primitive, handle = self._active
-            check_force = not primitive.relieves_force
-            violation = self._arrived_violation(arrived, check_force) or safety_violation(
-                wrench, stale, self._config, check_force
+            backing_off = primitive.relieves_force
+            violation = self._arrived_violation(arrived, backing_off) or safety_violation(
+                wrench, stale, self._config, backing_off
             )
             if violation is not None:
                 self._abort_active(now, violation, safety=True)

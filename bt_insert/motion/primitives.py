@@ -118,8 +118,9 @@ class Primitive(ABC):
 
     Attributes:
         relieves_force: True for primitives that only move away from contact or stop
-            (Retract, Stop); the loop does not abort them on the force limit, so a jammed
-            peg can still be backed out.
+            (Retract, Stop); the loop applies the force and torque limits to them
+            ``safety.backoff_factor`` times higher, so a jammed peg can still be backed
+            out while a collision on the way still stops the arm.
     """
 
     relieves_force = False
