@@ -942,6 +942,15 @@ class SimErrorsConfig(Section):
     robot_accuracy_deg: float | None = Field(
         None, ge=0, le=10, description="RMS of the arm's pose-dependent 3-D orientation error"
     )
+    robot_tcp_mm: float | None = Field(
+        None,
+        ge=0,
+        le=10,
+        description=(
+            "RMS of the 3-D error of the tool centre point's calibration: fixed in the"
+            " flange, it turns with the tool"
+        ),
+    )
     robot_repeatability_mm: float | None = Field(
         None, ge=0, le=5, description="+- band of the arm's repeatability (3 sigma)"
     )

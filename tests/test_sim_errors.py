@@ -101,26 +101,112 @@ def test_drawn_sizes_match_the_model() -> None:
     assert (scales - 1.0).std() == pytest.approx(0.005, rel=0.15)
 
 
-def test_positioning_error_is_smooth_sized_and_repeatable() -> None:
-    rng = np.random.default_rng(3)
-    field = PositioningError(0.6, 0.02, 0.02, rng, np.random.default_rng(4), 0.0035)
-    poses = [
-        tool_down_pose(*rng.uniform([-300, -300, 50], [300, 300, 600]), rng.uniform(-3, 3))
-        for _ in range(300)
+def _cube_poses(rng: np.random.Generator, n: int) -> list[Any]:
+    """Tool-down poses at any yaw in front of the arm, where the cell works."""
+    return [
+        tool_down_pose(*rng.uniform([200, -200, 50], [500, 200, 450]), rng.uniform(-3.1, 3.1))
+        for _ in range(n)
     ]
-    errors = np.array([field.field(T)[0] for T in poses])
-    rms = float(np.sqrt((errors**2).sum(axis=1).mean()))
-    assert 0.3 < rms < 1.0
+
+
+def _arm(seed: int, tcp_mm: float = 0.05) -> PositioningError:
+    """A realistic arm's error, session ``seed``."""
+    rng = np.random.default_rng(seed)
+    return PositioningError(0.6, 0.02, tcp_mm, 0.02, rng, np.random.default_rng(4), 0.0035)
+
+
+def test_the_positioning_error_has_the_configured_size() -> None:
+    poses = _cube_poses(np.random.default_rng(3), 200)
+    for seed in range(5):
+        arm = _arm(seed, tcp_mm=0.0)
+        errors = [arm.field(T) for T in poses]
+        rms_mm = math.sqrt(np.mean([np.sum(dp**2) for dp, _ in errors]))
+        rms_deg = math.degrees(math.sqrt(np.mean([np.sum(dr**2) for _, dr in errors])))
+        assert rms_mm == pytest.approx(0.6, rel=0.05) and rms_deg == pytest.approx(0.02, rel=0.05)
+    # The TCP offset is drawn at its RMS per session and adds to the arm's.
+    tcp = np.array([_arm(seed).joint_errors.tcp for seed in range(300)])
+    assert math.sqrt(np.mean(np.sum(tcp**2, axis=1))) == pytest.approx(0.05, rel=0.1)
+    # Translation alone, rotation alone, nothing.
+    still = PositioningError(0.0, 0.0, 0.0, 0.0, *(np.random.default_rng(1),) * 2, 0.0035)
+    shifted = PositioningError(0.6, 0.0, 0.0, 0.0, *(np.random.default_rng(1),) * 2, 0.0035)
+    turned = PositioningError(0.0, 0.1, 0.0, 0.0, *(np.random.default_rng(1),) * 2, 0.0035)
+    T = poses[0]
+    assert not np.any(still.field(T)[0]) and not np.any(still.field(T)[1])
+    assert np.linalg.norm(shifted.field(T)[0]) > 0.05 and not np.any(shifted.field(T)[1])
+    assert np.linalg.norm(turned.field(T)[1]) > 1e-4
+    # 0.1 deg of joint rotations moves the tool by about 0.6 mm: asked for none, the
+    # translation is the least the rotations allow (link errors against them), not zero.
+    assert 0.0 < np.linalg.norm(turned.field(T)[0]) < 2.0
+
+
+def test_a_yaw_change_on_the_spot_moves_the_tool_by_the_tcp_error_only() -> None:
+    rng = np.random.default_rng(5)
+    moved = []
+    for seed in range(40):
+        arm = _arm(seed)
+        bound = 2.0 * float(np.hypot(*arm.joint_errors.tcp[:2]))
+        rigid = _arm(seed, tcp_mm=0.0)
+        for T in _cube_poses(rng, 10):
+            x, y, z = T[:3, 3]
+            turned = tool_down_pose(x, y, z, rng.uniform(-3.1, 3.1))
+            step = np.linalg.norm(arm.static_pose(turned)[:3, 3] - arm.static_pose(T)[:3, 3])
+            # A J6 turn swings the TCP offset about the flange axis and moves nothing else.
+            assert step <= bound + 1e-9
+            np.testing.assert_allclose(rigid.field(turned)[0], rigid.field(T)[0], atol=1e-9)
+            moved.append(step)
+    # A calibrated TCP (0.05 mm RMS): tens of microns, where a J1-J3 move costs the accuracy.
+    assert np.median(moved) < 0.06 and np.percentile(moved, 95) < 0.2
+
+
+def test_the_positioning_error_is_smooth_and_changes_with_a_large_move() -> None:
+    rng = np.random.default_rng(6)
+    near_steps, far_changes = [], []
+    for seed in range(10):
+        arm = _arm(seed)
+        poses = _cube_poses(rng, 40)
+        for a, b in zip(poses[::2], poses[1::2], strict=True):
+            nudged = a.copy()
+            nudged[:3, 3] += rng.normal(0.0, 1.0, 3)  # about a millimetre and a half
+            near_steps.append(np.linalg.norm(arm.field(nudged)[0] - arm.field(a)[0]))
+            if np.linalg.norm(a[:3, 3] - b[:3, 3]) > 250.0:
+                far_changes.append(np.linalg.norm(arm.field(a)[0] - arm.field(b)[0]))
+    assert max(near_steps) < 0.01
+    # Across the cube the joints turn by tens of degrees and so do the link errors.
+    rms_change = math.sqrt(np.mean(np.square(far_changes)))
+    assert len(far_changes) > 30 and 0.3 < rms_change < 1.2
+
+
+def test_the_positioning_error_is_fixed_by_its_seed() -> None:
+    T = tool_down_pose(400.0, 20.0, 90.0, 0.4)
+    np.testing.assert_array_equal(_arm(7).static_pose(T), _arm(7).static_pose(T))
+    assert not np.array_equal(_arm(7).static_pose(T), _arm(8).static_pose(T))
+    sim = config(sim__seed=3).sim
+    first, again = draw_cell_errors(sim, 0.0035), draw_cell_errors(sim, 0.0035)
+    assert first.positioning.joint_errors == again.positioning.joint_errors
+    # The arm is the session's: another peg (another episode) on the same cell shares it.
+    other_peg = draw_cell_errors(config(sim__seed=3, sim__peg="usb-c").sim, 0.0035)
+    assert other_peg.positioning.joint_errors == first.positioning.joint_errors
+
+
+def test_the_tcp_error_has_a_knob_and_preset_values() -> None:
+    assert ErrorModel.preset("realistic").robot_tcp_mm == 0.05
+    assert ErrorModel.preset("harsh").robot_tcp_mm == pytest.approx(0.1)
+    assert ErrorModel.preset("ideal").robot_tcp_mm == 0.0
+    sim = config(sim__errors__robot_tcp_mm=0.0).sim
+    assert ErrorModel.from_config(sim).robot_tcp_mm == 0.0
+    assert draw_cell_errors(sim, 0.0035).positioning.joint_errors.tcp == (0.0, 0.0, 0.0)
+    with pytest.raises(ConfigError, match=r"sim\.errors\.robot_tcp_mm"):
+        config(sim__errors__robot_tcp_mm=-0.1)
+
+
+def test_the_repeatability_drift_stays_in_its_band() -> None:
+    arm = _arm(3)
     T = tool_down_pose(400.0, 0.0, 100.0, 0.3)
-    near = tool_down_pose(401.0, 0.0, 100.0, 0.3)
-    far = tool_down_pose(400.0, 0.0, 600.0, 0.3)
-    step = np.linalg.norm(field.field(T)[0] - field.field(near)[0])
-    assert step < 0.01 < np.linalg.norm(field.field(T)[0] - field.field(far)[0])
-    # The repeatability drift stays within its +-0.02 mm band (3 sigma).
     drift = []
     for _ in range(20_000):
-        field.step()
-        drift.append(field.true_pose(T)[:3, 3] - field.static_pose(T)[:3, 3])
+        arm.step()
+        drift.append(arm.true_pose(T)[:3, 3] - arm.static_pose(T)[:3, 3])
+    # +-0.02 mm read as 3 sigma.
     assert np.abs(drift).max() < 0.03 and 0.003 < np.std(drift) < 0.012
 
 

@@ -4,9 +4,10 @@ The simulator renders and moves with the true poses and reports the believed one
 
 * **hand-eye calibration** (per session): the wrist camera truly sits at
   ``T_tool_camera @ hand_eye`` while the cell reports the calibrated ``T_tool_camera``;
-* **robot absolute accuracy** (per session, smooth in the pose) and **repeatability**
-  (a slow drift): the arm reports the pose its kinematic model computes, but is truly a
-  fraction of a millimetre elsewhere (:class:`PositioningError`);
+* **robot absolute accuracy** (per session, from the arm's joint, link and tool centre
+  point errors) and **repeatability** (a slow drift): the arm reports the pose its
+  kinematic model computes, but is truly a fraction of a millimetre elsewhere
+  (:class:`PositioningError`);
 * **grasp** (per episode): the peg sits in the gripper off the tool centre point, turned
   and tilted (:class:`Grasp`);
 * **peg camera calibration** (per session): the fixed camera that views the peg reports
@@ -22,8 +23,26 @@ realistic), each overridable (``sim.errors.*``). Realistic sizes, 1 sigma per ax
 * hand-eye 1.5 mm and 0.25 deg: eye-in-hand calibration (Tsai/Park) on about 15 poses
   leaves 1-3 mm and 0.2-0.5 deg (drawn independently here; a real calibration's rotation
   and translation errors partly compensate each other at the target distance);
-* robot 0.6 mm RMS (3-D) and 0.02 deg: an RV-4FRL without absolute calibration is good to
-  0.3-1 mm, pose dependent; repeatability +-0.02 mm (read as 3 sigma);
+* robot 0.6 mm RMS (3-D) and 0.02 deg over the working cube, TCP 0.05 mm RMS (3-D),
+  repeatability +-0.02 mm:
+
+  - ISO 9283 (Manipulating industrial robots - performance criteria and related test
+    methods) defines pose accuracy (AP: the mean attained pose against the commanded one)
+    and repeatability (RP: the mean distance to the attained poses' barycentre plus 3
+    standard deviations), measured at poses in a cube in the working space. The RV-4FRL
+    datasheet gives RP +-0.02 mm, read here as 3 sigma of the drift;
+  - datasheets give no AP: an arm of this size without absolute calibration is good to
+    0.3-1 mm, pose dependent. Calibration studies put about 90 % of it in the geometric
+    errors when the tool bears no load (joint zero offsets, link lengths, axis
+    misalignment; e.g. Klimchik, Pashkevich et al., ICIRA 2013; Mooring, Roth and Driels,
+    Fundamentals of Manipulator Calibration, 1991): those are what the model draws, on the
+    RV-4FRL's kinematics (:mod:`bt_insert.sim.kinematics`);
+  - a tool centre point taught or calibrated on a reference tip from several orientations
+    is left 0.02-0.1 mm off; fixed in the flange, that offset turns with the tool, so a
+    tool-yaw change on the spot (a J6 turn) moves the tool by at most twice it;
+  - the orientation figure is the configured one: an error made of joint zero offsets
+    alone would come with about 0.1 deg at 0.6 mm, so most of the translation here is the
+    links' length and offset errors;
 * grasp 0.5 mm, 1 deg yaw, 0.5 deg tilt: a parallel gripper re-grasping a plug;
 * peg camera 0.1 mm and 0.1 deg: a fixed camera calibrated against a reference pin held
   at the tool centre point; that fixes where the tip appears (to the pin's sub-pixel
@@ -40,6 +59,7 @@ reports them for tests and evaluation.
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from dataclasses import asdict, dataclass, replace
@@ -49,6 +69,7 @@ import numpy as np
 from bt_insert import geometry
 from bt_insert.config import SimConfig
 from bt_insert.geometry import FloatArray
+from bt_insert.sim import kinematics
 from bt_insert.sim.ft_errors import FTErrors, draw_ft_errors
 from bt_insert.sim.noise import NoiseProfile, SensorCalibration
 
@@ -73,6 +94,8 @@ class ErrorModel:
         hand_eye_deg: Hand-eye rotation error.
         robot_accuracy_mm: RMS of the 3-D absolute positioning error over the workspace.
         robot_accuracy_deg: RMS of the 3-D absolute orientation error.
+        robot_tcp_mm: RMS of the 3-D error of the tool centre point's calibration (fixed in
+            the flange, on top of ``robot_accuracy_mm``).
         robot_repeatability_mm: Repeatability band (+-, read as 3 sigma of a slow drift).
         grasp_offset_mm: Peg offset from the tool centre point.
         grasp_yaw_deg: Peg yaw in the gripper.
@@ -94,6 +117,7 @@ class ErrorModel:
     hand_eye_deg: float = 0.0
     robot_accuracy_mm: float = 0.0
     robot_accuracy_deg: float = 0.0
+    robot_tcp_mm: float = 0.0
     robot_repeatability_mm: float = 0.0
     grasp_offset_mm: float = 0.0
     grasp_yaw_deg: float = 0.0
@@ -127,6 +151,7 @@ class ErrorModel:
             hand_eye_deg=0.25,
             robot_accuracy_mm=0.6,
             robot_accuracy_deg=0.02,
+            robot_tcp_mm=0.05,
             robot_repeatability_mm=0.02,
             grasp_offset_mm=0.5,
             grasp_yaw_deg=1.0,
@@ -266,29 +291,41 @@ class Grasp:
 
 
 class PositioningError:
-    """Absolute positioning error of the arm: a smooth field over the pose plus a drift.
+    """Absolute positioning error of the arm: its joints' and links' errors plus a drift.
 
-    The field is a sum of a few seeded random Fourier features of the pose (position over
-    :data:`LENGTH_MM`, tool x and z axes), each row scaled so the error's RMS over random
-    poses is the configured accuracy. Its wavelengths are of the order of a metre: poses
-    close together share their error, the overview and an insertion pose do not. The
-    repeatability is an Ornstein-Uhlenbeck drift of the translation with a time constant
-    of :data:`DRIFT_TIME_S`, one step per control cycle.
+    The arm is the RV-4FRL of :mod:`bt_insert.sim.kinematics`. Per session every joint gets
+    a small rotation (its encoder's zero offset about the axis, the axis' misalignment
+    across it) and a displacement (the length and offset errors of the link before it), in
+    the frame of the link that carries the joint, and the tool centre point an offset in
+    the flange frame. A pose the arm is asked for is turned into joint angles; the tool
+    truly sits where those errors move it at those angles (to first order: the errors are
+    four orders below the links). So a turn of J6 alone (a tool-yaw change on the spot)
+    moves the tool only by the TCP offset turning with the flange, while a move of J1-J3
+    turns the link errors and changes the error by the order of the accuracy.
+
+    The rotations are scaled so the RMS of the 3-D orientation error over
+    :data:`REFERENCE_POSES` tool-down poses in the cell's working cube (x 200-500 mm,
+    y -200-200 mm, z 50-450 mm, any yaw) is ``accuracy_deg``, then the displacements so
+    the RMS of the 3-D translation error there is ``accuracy_mm`` (the TCP offset adds to
+    it). A joint's rotation also moves the tool; if that alone exceeds ``accuracy_mm``,
+    the displacements are the ones that bring the RMS closest. The repeatability is an
+    Ornstein-Uhlenbeck drift of the translation with a time constant of
+    :data:`DRIFT_TIME_S`, one step per control cycle.
 
     Args:
-        accuracy_mm: RMS of the 3-D translation error.
+        accuracy_mm: RMS of the arm's 3-D translation error (the TCP offset not counted).
         accuracy_deg: RMS of the 3-D rotation error.
+        tcp_mm: RMS of the 3-D TCP offset error (per axis: this over sqrt(3)).
         repeatability_mm: +- band of the drift (3 sigma).
-        field_rng: Generator of the field (per session).
+        field_rng: Generator of the joint, link and TCP errors (per session).
         drift_rng: Generator of the drift (per episode).
         cycle_time: Control cycle, s.
     """
 
-    FEATURES = 8
-    LENGTH_MM = 500.0
+    REFERENCE_POSES = 256
     DRIFT_TIME_S = 1.0
     REUSE_MM = 0.05
-    """The field is reused while the pose moved less than this (its gradient is ~0.002)."""
+    """The error is reused while the pose moved less than this (its gradient is below 0.004)."""
     REUSE_AXIS = 1e-3
     """... and its x and z axes turned less than this (rad)."""
     _BLOCK = 4096
@@ -297,16 +334,22 @@ class PositioningError:
         self,
         accuracy_mm: float,
         accuracy_deg: float,
+        tcp_mm: float,
         repeatability_mm: float,
         field_rng: np.random.Generator,
         drift_rng: np.random.Generator,
         cycle_time: float,
     ) -> None:
-        k = self.FEATURES
-        self._W = field_rng.normal(0.0, 1.0, (k, 9))
-        self._phase = field_rng.uniform(0.0, 2.0 * math.pi, k)
-        self._A_t = self._rows(field_rng, accuracy_mm / math.sqrt(3.0))
-        self._A_r = self._rows(field_rng, math.radians(accuracy_deg) / math.sqrt(3.0))
+        rotation = field_rng.normal(0.0, 1.0, (6, 3))
+        # The base frame is the arm's own (J1's axis at the base point): no J1 displacement.
+        translation = np.vstack([np.zeros(3), field_rng.normal(0.0, 1.0, (5, 3))])
+        tcp = field_rng.normal(0.0, 1.0, 3) * (tcp_mm / math.sqrt(3.0))
+        rotation_scale, translation_scale = _scales(
+            rotation, translation, accuracy_mm, math.radians(accuracy_deg)
+        )
+        self.joint_errors = kinematics.JointErrors.of(
+            rotation * rotation_scale, translation * translation_scale, tcp
+        )
         sigma = repeatability_mm / 3.0
         self._rng = drift_rng
         self._alpha = math.exp(-cycle_time / self.DRIFT_TIME_S)
@@ -315,13 +358,6 @@ class PositioningError:
         self._kicks = np.empty((0, 3))
         self._cached: tuple[tuple[tuple[float, ...], ...], FloatArray, FloatArray] | None = None
         self._last_static: tuple[bytes, FloatArray] | None = None
-
-    def _rows(self, rng: np.random.Generator, sigma: float) -> FloatArray:
-        # sin of a uniform phase has mean square 1/2: row i has RMS sigma when
-        # sum_k A_ik^2 / 2 = sigma^2.
-        A = rng.normal(0.0, 1.0, (3, self.FEATURES))
-        norms = np.sqrt((A**2).sum(axis=1) / 2.0)
-        return A * (sigma / norms)[:, None]
 
     def field(self, T_world_tool: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The pose's translation error (mm) and rotation-vector error (rad), world frame.
@@ -333,9 +369,9 @@ class PositioningError:
             ``(dp, dr)``, each (3,).
         """
         T = np.asarray(T_world_tool, dtype=float)
-        q = np.concatenate([T[:3, 3] / self.LENGTH_MM, T[:3, 0], T[:3, 2]])
-        s = np.sin(self._W @ q + self._phase)
-        return self._A_t @ s, self._A_r @ s
+        joints = kinematics.inverse_kinematics(T)
+        dp, dr = kinematics.tool_error(joints, T[:3, :3], self.joint_errors)
+        return np.array(dp), np.array(dr)
 
     def true_pose(self, T_world_tool: FloatArray) -> FloatArray:
         """Where the tool truly is when the arm believes it is at ``T_world_tool``.
@@ -396,6 +432,55 @@ class PositioningError:
             self._kicks = self._rng.normal(0.0, self._kick, (self._BLOCK, 3))
         self._drift = self._alpha * self._drift + self._kicks[-1]
         self._kicks = self._kicks[:-1]
+
+
+@functools.cache
+def _reference_poses() -> tuple[tuple[kinematics.Joints, FloatArray], ...]:
+    """Joint angles and flange orientation of the poses the accuracy is the RMS over."""
+    rng = np.random.default_rng(9283)
+    low, high = [200.0, -200.0, 50.0], [500.0, 200.0, 450.0]
+    poses = []
+    for _ in range(PositioningError.REFERENCE_POSES):
+        x, y, z = rng.uniform(low, high)
+        T = geometry.tool_down_pose(float(x), float(y), float(z), float(rng.uniform(-np.pi, np.pi)))
+        poses.append((kinematics.inverse_kinematics(T), T[:3, :3]))
+    return tuple(poses)
+
+
+def _scales(
+    rotation: FloatArray, translation: FloatArray, accuracy_mm: float, accuracy_rad: float
+) -> tuple[float, float]:
+    """Scales of unit joint rotations and displacements that give the accuracy's RMS.
+
+    Args:
+        rotation: (6, 3) unit joint rotations.
+        translation: (6, 3) unit joint displacements.
+        accuracy_mm: Target RMS of the 3-D translation error over the reference poses.
+        accuracy_rad: Target RMS of the 3-D rotation error there.
+
+    Returns:
+        ``(a, b)``: the rotations' scale sets the orientation RMS alone (displacements
+        turn nothing); the error is linear in both, so the displacements' scale ``b``
+        solves ``B b^2 + 2 a C b + a^2 A = accuracy_mm^2`` (A, B: mean squares of the two
+        translation responses, C: their mean product).
+    """
+    zero = np.zeros((6, 3))
+    turns = kinematics.JointErrors.of(rotation, zero, np.zeros(3))
+    shifts = kinematics.JointErrors.of(zero, translation, np.zeros(3))
+    p_turn, r_turn, p_shift = [], [], []
+    for joints, flange in _reference_poses():
+        dp, dr = kinematics.tool_error(joints, flange, turns)
+        p_turn.append(dp)
+        r_turn.append(dr)
+        p_shift.append(kinematics.tool_error(joints, flange, shifts)[0])
+    P_turn, P_shift = np.array(p_turn), np.array(p_shift)
+    a = accuracy_rad / math.sqrt(float(np.mean(np.sum(np.square(r_turn), axis=1))))
+    A = float(np.mean(np.sum(P_turn**2, axis=1)))
+    B = float(np.mean(np.sum(P_shift**2, axis=1)))
+    C = float(np.mean(np.sum(P_turn * P_shift, axis=1)))
+    # The non-negative root; without one (the rotations alone overshoot), the nearest.
+    half_p, q = a * C / B, (a * a * A - accuracy_mm**2) / B
+    return a, max(0.0, -half_p + math.sqrt(max(0.0, half_p**2 - q)))
 
 
 @dataclass(frozen=True)
@@ -490,6 +575,7 @@ def draw_cell_errors(sim: SimConfig, cycle_time: float) -> CellErrors:
         positioning=PositioningError(
             model.robot_accuracy_mm,
             model.robot_accuracy_deg,
+            model.robot_tcp_mm,
             model.robot_repeatability_mm,
             _stream(session, _SESSION, _ROBOT_FIELD),
             np.random.default_rng(np.random.SeedSequence([*episode, _EPISODE, _REPEATABILITY])),
