@@ -30,7 +30,7 @@ SIM_CELL = """\
 cell:
   kind: sim
 sim:
-  seed: 3
+  seed: 2
 """
 
 

@@ -133,9 +133,9 @@ EPISODES = [
     ("three-holes.yaml", "dc-jack", 5, True, True),
     ("mains-beside.yaml", "usb-a", 6, False, True),
     ("mains-beside.yaml", "usb-a", 7, True, False),
-    ("mains-beside.yaml", "mains", 9, False, False),
+    ("mains-beside.yaml", "mains", 9, False, True),  # seated since the arm errs by joint
     ("decoy.yaml", "hdmi", 10, False, True),
-    ("decoy.yaml", "hdmi", 11, True, False),  # seated before the tares shifted its timing
+    ("decoy.yaml", "hdmi", 11, True, True),  # seated again since the arm errs by joint
     ("decoy.yaml", "mini-hdmi", 13, False, False),
     ("decoy.yaml", "mini-hdmi", 14, True, False),
     ("twin-usb.yaml", "usb-a-left", 15, False, False),
@@ -175,10 +175,12 @@ def test_a_usb_c_plug_resting_in_the_rj45_opening_at_its_own_depth_is_not_insert
     # Seed 9900003 once exited 0: the geometric scorer's second hole was the RJ45 opening,
     # the plug dropped straight in and its overmould came to rest on the opening's lead-in
     # at 6.5 mm, the plug's own seated depth. Only the fit tells it from its mate: the
-    # lateral probe climbs the lead-in, where a mate's walls would hold it.
+    # lateral probe climbs the lead-in, where a mate's walls would hold it. Since the arm's
+    # error follows its joints that seed never reaches the RJ45 opening; in seed 9900000
+    # the scorer ranks it first and the plug drops in at both yaws.
     config = with_overrides(
         Config(),
-        {"sim.scene": "nuc-backpanel", "sim.peg": "usb-c", "sim.seed": 9900003},
+        {"sim.scene": "nuc-backpanel", "sim.peg": "usb-c", "sim.seed": 9900000},
         source="test",
     )
     result = run(config, tmp_path)

@@ -115,28 +115,32 @@ def _arm(seed: int, tcp_mm: float = 0.05) -> PositioningError:
     return PositioningError(0.6, 0.02, tcp_mm, 0.02, rng, np.random.default_rng(4), 0.0035)
 
 
+def _rms(arm: PositioningError, poses: list[Any]) -> tuple[float, float]:
+    """RMS of the translation (mm) and rotation (deg) errors over the poses."""
+    errors = [arm.field(T) for T in poses]
+    mm = math.sqrt(np.mean([np.sum(dp**2) for dp, _ in errors]))
+    rad = math.sqrt(np.mean([np.sum(dr**2) for _, dr in errors]))
+    return mm, math.degrees(rad)
+
+
 def test_the_positioning_error_has_the_configured_size() -> None:
     poses = _cube_poses(np.random.default_rng(3), 200)
     for seed in range(5):
-        arm = _arm(seed, tcp_mm=0.0)
-        errors = [arm.field(T) for T in poses]
-        rms_mm = math.sqrt(np.mean([np.sum(dp**2) for dp, _ in errors]))
-        rms_deg = math.degrees(math.sqrt(np.mean([np.sum(dr**2) for _, dr in errors])))
+        rms_mm, rms_deg = _rms(_arm(seed, tcp_mm=0.0), poses)
         assert rms_mm == pytest.approx(0.6, rel=0.05) and rms_deg == pytest.approx(0.02, rel=0.05)
     # The TCP offset is drawn at its RMS per session and adds to the arm's.
     tcp = np.array([_arm(seed).joint_errors.tcp for seed in range(300)])
     assert math.sqrt(np.mean(np.sum(tcp**2, axis=1))) == pytest.approx(0.05, rel=0.1)
-    # Translation alone, rotation alone, nothing.
-    still = PositioningError(0.0, 0.0, 0.0, 0.0, *(np.random.default_rng(1),) * 2, 0.0035)
-    shifted = PositioningError(0.6, 0.0, 0.0, 0.0, *(np.random.default_rng(1),) * 2, 0.0035)
-    turned = PositioningError(0.0, 0.1, 0.0, 0.0, *(np.random.default_rng(1),) * 2, 0.0035)
-    T = poses[0]
-    assert not np.any(still.field(T)[0]) and not np.any(still.field(T)[1])
-    assert np.linalg.norm(shifted.field(T)[0]) > 0.05 and not np.any(shifted.field(T)[1])
-    assert np.linalg.norm(turned.field(T)[1]) > 1e-4
-    # 0.1 deg of joint rotations moves the tool by about 0.6 mm: asked for none, the
-    # translation is the least the rotations allow (link errors against them), not zero.
-    assert 0.0 < np.linalg.norm(turned.field(T)[0]) < 2.0
+
+    def sized(mm: float, deg: float) -> PositioningError:
+        return PositioningError(mm, deg, 0.0, 0.0, *map(np.random.default_rng, (1, 2)), 0.0035)
+
+    assert _rms(sized(0.0, 0.0), poses) == (0.0, 0.0)
+    assert _rms(sized(0.6, 0.0), poses)[1] == 0.0
+    # Joint rotations move the tool too (this draw's 0.1 deg by 0.46 mm): asked for them
+    # and no translation, the arm gets the least its link errors can leave against them.
+    rms_mm, rms_deg = _rms(sized(0.0, 0.1), poses)
+    assert rms_deg == pytest.approx(0.1, rel=0.05) and 0.1 < rms_mm < 0.4
 
 
 def test_a_yaw_change_on_the_spot_moves_the_tool_by_the_tcp_error_only() -> None:

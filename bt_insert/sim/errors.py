@@ -92,7 +92,8 @@ class ErrorModel:
     Attributes:
         hand_eye_mm: Hand-eye translation error.
         hand_eye_deg: Hand-eye rotation error.
-        robot_accuracy_mm: RMS of the 3-D absolute positioning error over the workspace.
+        robot_accuracy_mm: RMS of the 3-D absolute positioning error over the working cube
+            (the TCP's calibration error not counted).
         robot_accuracy_deg: RMS of the 3-D absolute orientation error.
         robot_tcp_mm: RMS of the 3-D error of the tool centre point's calibration (fixed in
             the flange, on top of ``robot_accuracy_mm``).
@@ -299,7 +300,7 @@ class PositioningError:
     the frame of the link that carries the joint, and the tool centre point an offset in
     the flange frame. A pose the arm is asked for is turned into joint angles; the tool
     truly sits where those errors move it at those angles (to first order: the errors are
-    four orders below the links). So a turn of J6 alone (a tool-yaw change on the spot)
+    three orders below the links). So a turn of J6 alone (a tool-yaw change on the spot)
     moves the tool only by the TCP offset turning with the flange, while a move of J1-J3
     turns the link errors and changes the error by the order of the accuracy.
 
@@ -320,6 +321,9 @@ class PositioningError:
         field_rng: Generator of the joint, link and TCP errors (per session).
         drift_rng: Generator of the drift (per episode).
         cycle_time: Control cycle, s.
+
+    Attributes:
+        joint_errors: The drawn joint, link and TCP errors, scaled.
     """
 
     REFERENCE_POSES = 256

@@ -15,7 +15,7 @@ the RV-4FRL datasheet's 649 mm reach to the wrist centre (310 + sqrt(335^2 + 50^
 At zero angles the arm stands upright. J1 turns about the base's vertical axis; J2, J3
 and J5 about the y axis of their link (positive leans forward); J4 and J6 about their
 link's own z axis (along the forearm, along the flange). Link vectors, each in the frame
-of the link that carries it (:data:`LINKS`):
+of its link (the one the joint before it turns; :data:`LINKS`):
 
 * J1 to J2: :data:`SHOULDER_HEIGHT_MM` up;
 * J2 to J3: the upper arm, :data:`UPPER_ARM_MM`;
@@ -32,8 +32,9 @@ stretched toward the pose, so its error stays defined and continuous; on the J1 
 with the tool axis along the forearm (the wrist singularity), a joint angle is arbitrary:
 poses this cell never asks for.
 
-Everything here works on Python floats: the simulator asks for the error as the arm moves,
-and a few hundred float operations cost less than the numpy calls on 3x3 matrices would.
+The inverse kinematics and the error work on Python floats: the simulator asks for them as
+the arm moves, and a few hundred float operations cost less than numpy calls on 3x3
+matrices would.
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ _TOOL_TO_WRIST = WRIST_TO_FLANGE_MM + TCP_LENGTH_MM
 
 @dataclass(frozen=True)
 class JointErrors:
-    """The arm's geometric errors, small against its links (first order is exact enough).
+    """The arm's geometric errors: a thousandth of its links or less, so first order does.
 
     Attributes:
         rotation: Per joint J1 to J6, a small rotation (rad) at the joint, in the frame of
