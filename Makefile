@@ -8,7 +8,7 @@ DEB_PACKAGES := graphviz libusb-1.0-0 libgl1 libgomp1 chromium
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: demo test lint typecheck bench docs system-deps venv clean
+.PHONY: demo test test-fast lint typecheck bench docs system-deps venv clean
 
 demo: $(STAMP)
 	$(VENV)/bin/bt-insert run --cell sim --scene nuc-backpanel --peg hdmi --seed 0 --out $(OUT)
@@ -16,6 +16,10 @@ demo: $(STAMP)
 # One pytest worker per core (two here); worksteal evens out the whole-tree episodes.
 test: $(STAMP)
 	$(PY) -m pytest -n auto --dist worksteal
+
+# The inner loop: unit and behaviour tests, no whole-tree episodes (the `episode` marker).
+test-fast: $(STAMP)
+	$(PY) -m pytest -n auto --dist worksteal -m "not episode"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check bt_insert trees drivers tests benchmarks examples

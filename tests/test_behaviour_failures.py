@@ -211,6 +211,7 @@ class UnpluggedCamera:
         return getattr(self.inner, name)
 
 
+@pytest.mark.episode
 def test_a_device_fault_in_a_behaviour_ends_the_episode_with_exit_3(tmp_path: Path) -> None:
     from three_holes import three_holes_config
 

@@ -56,7 +56,7 @@ def test_the_wide_spiral_searches_wider_at_the_same_pitch(sim_context: Context) 
     assert searched.pitch_mm == pytest.approx(spiral.max_radius_mm / spiral.turns)
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_run_runs_the_users_tree_from_the_command_line(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

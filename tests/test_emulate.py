@@ -18,6 +18,7 @@ from bt_insert.errors import ConfigError
 EXAMPLE = resources.files("bt_insert") / "data" / "cell_melfa_rv4frl.yaml"
 
 
+@pytest.mark.episode
 def test_the_shipped_cell_inserts_on_emulated_devices(tmp_path: Path) -> None:
     out = tmp_path / "emulated"
     with resources.as_file(EXAMPLE) as cell:

@@ -121,7 +121,7 @@ def test_backend_options_are_checked() -> None:
         make_backend("local", workers=0)
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_dying_local_worker_is_retried_once(tmp_path: Path) -> None:
     jobs = _jobs(tmp_path)
     done, lost = _run(LocalBackend(workers=2), jobs, tmp_path / "out")
@@ -145,7 +145,7 @@ def local_ray() -> Iterator[Any]:
         ray.shutdown()
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_dying_ray_worker_is_retried_once(local_ray: Any, tmp_path: Path) -> None:
     backend = make_backend("ray")
     assert backend.workers == 2 and backend.describe()["backend"] == "ray"
@@ -153,7 +153,7 @@ def test_a_dying_ray_worker_is_retried_once(local_ray: Any, tmp_path: Path) -> N
     _check_deaths(done, lost, tmp_path / "out")
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_model_on_a_cluster_without_gpus_loads_once_per_node(
     local_ray: Any, tmp_path: Path
 ) -> None:
@@ -166,7 +166,7 @@ def test_a_model_on_a_cluster_without_gpus_loads_once_per_node(
     assert sorted(done) == [0, 1] and not lost
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_sigterm_stops_the_ray_driver_and_is_reported(local_ray: Any, tmp_path: Path) -> None:
     from bt_insert.errors import Outcome
 
@@ -192,7 +192,7 @@ def _comparable(value: Any) -> Any:
     return value
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_ray_gives_the_episodes_of_the_local_backend(local_ray: Any, tmp_path: Path) -> None:
     from bt_insert.cli import main
     from bt_insert.eval.e2e import run_e2e

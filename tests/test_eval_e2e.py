@@ -205,13 +205,14 @@ def test_episode_specs_are_placement_major_and_checked() -> None:
         episode_specs("nuc-backpanel", 0, 0)
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_two_workers_give_the_results_of_one(tmp_path: Path) -> None:
-    # Two pegs side by side in two processes; one of them again alone in this process.
+    # Two pegs side by side in two processes; one of them again alone in this process. On
+    # this placement both insert at the first attempt, each after its seating push.
     parallel, files = run_e2e(
-        tmp_path / "two", placements=1, seed=2, pegs=["dc-jack", "usb-c"], workers=2, progress=False
+        tmp_path / "two", placements=1, seed=2, pegs=["dc-jack", "rj45"], workers=2, progress=False
     )
-    assert parallel["n_episodes"] == 2 and set(parallel["per_connector"]) == {"dc-jack", "usb-c"}
+    assert parallel["n_episodes"] == 2 and set(parallel["per_connector"]) == {"dc-jack", "rj45"}
     assert 0 <= parallel["first_attempt_success"] <= parallel["success_with_retries"] <= 2
     assert parallel["mean_sim_time_s"] > 0
     # Every episode's error budget holds what the executive measured: the plugs here need
@@ -228,12 +229,14 @@ def test_two_workers_give_the_results_of_one(tmp_path: Path) -> None:
     assert parallel["preset"] == "realistic" and parallel["noise"] == "realistic"
     localisation = parallel["error_budget"]["localisation_error_mm"]
     assert localisation["n"] == 2 and 0 <= localisation["median"] <= localisation["max"]
-    assert (tmp_path / "two" / "episodes" / "p00-usb-c" / "summary.json").is_file()
-    _, alone_files = run_e2e(tmp_path / "one", placements=1, seed=2, pegs=["usb-c"], progress=False)
+    assert (tmp_path / "two" / "episodes" / "p00-rj45" / "summary.json").is_file()
+    _, alone_files = run_e2e(
+        tmp_path / "one", placements=1, seed=2, pegs=["dc-jack"], progress=False
+    )
     alone = json.loads(alone_files["results"].read_text())
     saved = json.loads(files["results"].read_text())
-    assert _without_wall_time(saved["episodes"][1]) == _without_wall_time(alone["episodes"][0])
-    assert saved["per_connector"]["usb-c"] == alone["per_connector"]["usb-c"]
+    assert _without_wall_time(saved["episodes"][0]) == _without_wall_time(alone["episodes"][0])
+    assert saved["per_connector"]["dc-jack"] == alone["per_connector"]["dc-jack"]
 
 
 def _without_wall_time(value: Any) -> Any:
@@ -279,7 +282,7 @@ def test_an_episode_that_stops_on_an_error_is_recorded(tmp_path: Path) -> None:
     assert summarise([summary])["failure_breakdown"]["after_retries"]["error"] == 1
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_crashing_episode_is_isolated_and_results_are_written_as_they_come(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -296,8 +299,9 @@ def test_a_crashing_episode_is_isolated_and_results_are_written_as_they_come(
         return real_build_cell(config, **kwargs)
 
     monkeypatch.setattr(bt_insert.factory, "build_cell", build_cell)
+    # The ideal cell: the crash and the results file are under test, not the insertion.
     results, files = run_e2e(
-        tmp_path, placements=1, seed=3, pegs=["usb-c", "dc-jack"], progress=False
+        tmp_path, placements=1, seed=3, pegs=["usb-c", "dc-jack"], preset="ideal", progress=False
     )
     (partial,) = seen_on_disk
     assert partial["complete"] is False and partial["episodes_done"] == 1

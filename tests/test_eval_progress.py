@@ -74,7 +74,7 @@ def test_each_judged_episode_updates_the_rate(
     assert bar.n == 2
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 @pytest.mark.parametrize("quiet", [False, True])
 def test_eval_e2e_shows_the_bar_on_a_terminal_unless_quiet(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, quiet: bool

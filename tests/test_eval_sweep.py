@@ -6,11 +6,13 @@ import json
 from pathlib import Path
 
 import pytest
+from three_holes import SHORT_SPIRAL
 
 from bt_insert.cli import main
 from bt_insert.errors import InputError
 from bt_insert.eval.e2e import AttemptVerdict, EpisodeSummary
 from bt_insert.eval.sweep import independent_model, run_sweep, sweep_cells
+from bt_insert.testing import sim_cell_config
 
 
 def _episode(peg: str, attempts: list[tuple[str, str | None]], success: bool) -> EpisodeSummary:
@@ -75,10 +77,11 @@ def test_n_se2_beyond_the_candidates_is_bad_input_before_anything_runs(tmp_path:
     assert not (tmp_path / "s" / "results.json").exists()
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_tiny_sweep_recovers_confusions_with_a_second_hole(tmp_path: Path) -> None:
     # The surrogate at accuracy 0 always puts a wrong hole first and ranks the mate second:
     # N_ID = 1 never inserts, N_ID = 2 inserts on the second hole. Accuracy 1 inserts first.
+    # The retries are under test, not the search: the spiral gives up on a wrong hole soon.
     results, files = run_sweep(
         tmp_path / "sweep",
         scene="nuc-backpanel",
@@ -88,6 +91,7 @@ def test_a_tiny_sweep_recovers_confusions_with_a_second_hole(tmp_path: Path) -> 
         flip_rates=[0.0],
         n_ids=[1, 2],
         n_se2s=[1],
+        base=sim_cell_config(**SHORT_SPIRAL),
         preset="ideal",
         progress=False,
     )

@@ -148,6 +148,7 @@ def test_a_nan_sample_between_two_cycles_is_caught_by_the_loop() -> None:
         cell.close()
 
 
+@pytest.mark.episode
 @pytest.mark.parametrize(
     ("kind", "settings", "reason"),
     [
@@ -171,6 +172,7 @@ def test_sensor_faults_abort_and_brake_along_the_ramp(
     assert truth["faults"]["hits"][kind] >= 1
 
 
+@pytest.mark.episode
 def test_an_empty_depth_image_is_a_camera_fault_not_a_failed_insertion(tmp_path: Path) -> None:
     # Regression: the frame check's InputError ended the episode as not inserted (exit 1).
     result, _ = episode(tmp_path, **faulty("camera_empty_depth", count=1))
@@ -178,6 +180,7 @@ def test_an_empty_depth_image_is_a_camera_fault_not_a_failed_insertion(tmp_path:
     assert "camera delivered an unusable frame" in result.reason
 
 
+@pytest.mark.episode
 @pytest.mark.parametrize(
     ("kind", "outcome", "text"),
     [
@@ -197,6 +200,7 @@ def test_camera_scorer_and_job_faults_end_as_documented(
     assert summary["exit_code"] == int(outcome) and summary["ground_truth"]["inserted_hole"] is None
 
 
+@pytest.mark.episode
 def test_a_lost_melfa_link_is_a_device_fault(tmp_path: Path) -> None:
     # 7.1 ms Q-type cycle: half the UDP exchanges.
     result, truth = episode(
@@ -207,6 +211,7 @@ def test_a_lost_melfa_link_is_a_device_fault(tmp_path: Path) -> None:
     assert truth["faults"]["hits"]["melfa_lost"] >= 2
 
 
+@pytest.mark.episode
 def test_occasional_melfa_reply_faults_are_ridden_out(tmp_path: Path) -> None:
     result, truth = episode(
         tmp_path,
@@ -276,7 +281,7 @@ def test_the_campaign_draws_every_kind_in_turn_and_is_seeded() -> None:
         draw_campaign(3, 0, ["a"], ["can_drop", "nope"])
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_small_campaign_finds_no_uncaught_error_false_success_or_missing_file(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -150,6 +150,7 @@ def test_a_robot_fault_while_no_primitive_runs_is_recorded() -> None:
         context.cell.close()
 
 
+@pytest.mark.episode
 def test_a_robot_fault_after_the_last_motion_fails_the_episode(tmp_path: Path) -> None:
     # The link dies in the hold cycles right after the spiral found the hole, before the
     # tree verifies the insertion: no primitive is running, yet it is a fault.
@@ -209,6 +210,7 @@ def test_backing_off_raises_the_force_limit_but_never_ignores_an_overload() -> N
         assert reason == "force-torque sensor overload on Fz"
 
 
+@pytest.mark.episode
 def test_a_nan_wrench_mid_motion_halts_and_writes_every_file(tmp_path: Path) -> None:
     config = three_holes_config()
     context, _, sensor = faulty_context(config)
@@ -225,6 +227,7 @@ def test_a_nan_wrench_mid_motion_halts_and_writes_every_file(tmp_path: Path) -> 
     assert braked(context)
 
 
+@pytest.mark.episode
 def test_a_can_error_from_the_sensor_is_a_device_fault(tmp_path: Path) -> None:
     # python-can raises its own CanError, not our DeviceError: it must still brake the arm.
     config = three_holes_config()
@@ -269,6 +272,7 @@ def test_a_primitive_that_crashes_brakes_and_is_a_fault() -> None:
 # -- 3. status files on every path out ----------------------------------------------------
 
 
+@pytest.mark.episode
 def test_a_failing_clean_up_still_closes_the_cell_and_writes_every_file(tmp_path: Path) -> None:
     config = three_holes_config()
     context, robot, _ = faulty_context(config)
@@ -290,6 +294,7 @@ def test_a_failing_clean_up_still_closes_the_cell_and_writes_every_file(tmp_path
     assert summary["exit_code"] == 4 and "RuntimeError" in summary["error"]
 
 
+@pytest.mark.episode
 def test_without_graphviz_the_summary_is_still_written(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -304,6 +309,7 @@ def test_without_graphviz_the_summary_is_still_written(
     assert (tmp_path / "tree.dot").is_file() and (tmp_path / "tree.txt").is_file()
 
 
+@pytest.mark.episode
 def test_an_exception_in_a_tick_hook_is_reported_not_summarised_as_not_inserted(
     tmp_path: Path,
 ) -> None:
@@ -346,6 +352,7 @@ class CrashingScorer:
         raise ZeroDivisionError("bug in a scorer")
 
 
+@pytest.mark.episode
 def test_a_bug_in_a_background_job_fails_its_behaviour_and_is_reported(tmp_path: Path) -> None:
     # A behaviour's own exception fails that behaviour (the tree may go on with the next
     # hypothesis); it is never a success, and the summary names it.
@@ -387,6 +394,7 @@ def test_stop_requests_note_sighup_as_a_hang_up_and_restore_the_handlers() -> No
         signal.signal(signal.SIGHUP, before[signal.SIGHUP])
 
 
+@pytest.mark.episode
 @pytest.mark.parametrize(
     ("signum", "outcome"), [(signal.SIGINT, Outcome.INTERRUPTED), (signal.SIGHUP, Outcome.HANGUP)]
 )
@@ -433,7 +441,7 @@ def _await_motion(process: subprocess.Popen[bytes], out: Path) -> None:
         time.sleep(0.05)
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_sigterm_on_the_command_line_exits_143_with_every_file(tmp_path: Path) -> None:
     out = tmp_path / "out"
     process = subprocess.Popen(
@@ -457,7 +465,7 @@ def test_sigterm_on_the_command_line_exits_143_with_every_file(tmp_path: Path) -
     assert summary["outcome"] == "interrupted" and summary["exit_code"] == 143
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_hang_up_of_the_terminal_exits_129_with_every_file(tmp_path: Path) -> None:
     import pty
 
@@ -489,6 +497,7 @@ def test_a_hang_up_of_the_terminal_exits_129_with_every_file(tmp_path: Path) -> 
 # -- 10. an unreachable service is a fault, not "not inserted" ----------------------------
 
 
+@pytest.mark.episode
 def test_an_unreachable_remote_scorer_during_run_exits_3(tmp_path: Path) -> None:
     import socket
 

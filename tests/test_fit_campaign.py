@@ -29,6 +29,7 @@ def nuc() -> Scene:
     return load_scene("nuc-backpanel", seed=3)
 
 
+@pytest.mark.episode
 def test_a_usb_c_plug_in_the_rj45_opening_reaches_the_probe_and_is_rejected(nuc: Scene) -> None:
     verified = []
     for seed in range(4):
@@ -44,6 +45,7 @@ def test_a_usb_c_plug_in_the_rj45_opening_reaches_the_probe_and_is_rejected(nuc:
         assert "held by walls" not in trial.reason
 
 
+@pytest.mark.episode
 @pytest.mark.parametrize("peg", ["hdmi", "usb-a", "usb-c", "rj45", "dc-jack"])
 def test_every_plug_seated_in_its_mate_is_accepted(nuc: Scene, peg: str) -> None:
     # The drawn offset may leave the short spiral short of the opening: the verdict is
@@ -57,6 +59,7 @@ def test_every_plug_seated_in_its_mate_is_accepted(nuc: Scene, peg: str) -> None
     assert max(p for p in trial.fit_play_mm if p is not None) <= trial.max_play_mm
 
 
+@pytest.mark.episode
 @pytest.mark.parametrize(("scene", "trials"), [("nuc-backpanel", 40), ("printed", 16)])
 def test_accepted_only_when_seated_in_a_mate(scene: str, trials: int) -> None:
     loaded = load_scene(scene, seed=11)
@@ -76,6 +79,7 @@ def test_accepted_only_when_seated_in_a_mate(scene: str, trials: int) -> None:
     assert sum(not r.mate for r in results) > trials // 2
 
 
+@pytest.mark.episode
 def test_eval_fit_on_the_command_line_writes_its_results(tmp_path: Path) -> None:
     out = tmp_path / "fit"
     command = [sys.executable, "-m", "bt_insert.cli", "eval", "fit", "--scene", "nuc-backpanel"]

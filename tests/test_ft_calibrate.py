@@ -27,6 +27,7 @@ sim:
 """
 
 
+@pytest.mark.episode
 def test_ft_calibrate_recovers_the_simulated_payload(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

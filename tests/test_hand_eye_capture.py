@@ -69,6 +69,7 @@ def test_an_outlying_station_is_dropped() -> None:
     np.testing.assert_allclose(result.T_tool_camera[:3, 3], X[:3, 3], atol=0.2)
 
 
+@pytest.mark.episode
 def test_the_capture_recovers_the_simulated_hand_eye_error(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -61,6 +61,7 @@ def seated_in_a_mate(result: EpisodeResult) -> bool:
     )
 
 
+@pytest.mark.episode
 def test_a_peg_partly_in_a_wrong_larger_opening_is_never_reported_inserted(
     tmp_path: Path,
 ) -> None:
@@ -82,6 +83,7 @@ def test_a_peg_partly_in_a_wrong_larger_opening_is_never_reported_inserted(
     assert names == ["usb-a", "mains"]
 
 
+@pytest.mark.episode
 def test_a_decoy_peg_ends_not_inserted(tmp_path: Path) -> None:
     result = run(episode_config("decoy.yaml", "mini-hdmi"), tmp_path)
     assert result.outcome == Outcome.NOT_INSERTED, result.reason
@@ -94,6 +96,7 @@ def test_a_decoy_peg_ends_not_inserted(tmp_path: Path) -> None:
     assert max(a.peak_force_n for a in result.attempts) <= config.safety.max_force_n
 
 
+@pytest.mark.episode
 def test_a_peg_entering_either_of_two_identical_holes_succeeds(tmp_path: Path) -> None:
     config = episode_config("twin-usb.yaml", "usb-a-left", seed=3)
     inserted = set()
@@ -107,6 +110,7 @@ def test_a_peg_entering_either_of_two_identical_holes_succeeds(tmp_path: Path) -
     assert inserted == {"usb-a-left", "usb-a-right"}
 
 
+@pytest.mark.episode
 def test_a_push_below_the_seating_force_leaves_the_plug_not_inserted(tmp_path: Path) -> None:
     # The HDMI receptacle takes 8 N to seat its plug; the executive may push only 6.
     weak = episode_config("decoy.yaml", "hdmi", **{"insertion.seat.force_n": 6.0})
@@ -148,7 +152,7 @@ def test_the_seeded_episodes_cover_both_outcomes() -> None:
     assert {seated for *_, seated in EPISODES} == {True, False}
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 @pytest.mark.parametrize(
     ("scene", "peg", "seed", "demote", "seated"),
     EPISODES,
@@ -168,17 +172,18 @@ def test_exit_0_only_when_the_truth_says_seated_in_a_mating_hole(
     assert truth == seated, "the seeded episode changed its outcome: update EPISODES"
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_usb_c_plug_resting_in_the_rj45_opening_at_its_own_depth_is_not_inserted(
     tmp_path: Path,
 ) -> None:
     # Seed 9900003 once exited 0: the geometric scorer's second hole was the RJ45 opening,
     # the plug dropped straight in and its overmould came to rest on the opening's lead-in
     # at 6.5 mm, the plug's own seated depth. Only the fit tells it from its mate: the
-    # lateral probe climbs the lead-in, where a mate's walls would hold it.
+    # lateral probe climbs the lead-in, where a mate's walls would hold it. The attempts at
+    # the RJ45 opening need no spiral: the short one ends the two before them sooner.
     config = with_overrides(
         Config(),
-        {"sim.scene": "nuc-backpanel", "sim.peg": "usb-c", "sim.seed": 9900003},
+        {"sim.scene": "nuc-backpanel", "sim.peg": "usb-c", "sim.seed": 9900003, **SHORT_SPIRAL},
         source="test",
     )
     result = run(config, tmp_path)

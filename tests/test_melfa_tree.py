@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from three_holes import three_holes_config
 
 from bt_insert.config import RobotDriverConfig
@@ -20,6 +21,7 @@ from bt_insert.runner import run_episode
 from bt_insert.sim.melfa_emulator import MelfaEmulator
 
 
+@pytest.mark.episode
 def test_insertion_tree_runs_through_the_melfa_driver(tmp_path: Path) -> None:
     # A Q-type controller's 7.1 ms cycle halves the exchanges of the episode.
     config = three_holes_config(cell__cycle_time_s=0.0071)

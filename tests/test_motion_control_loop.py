@@ -156,6 +156,7 @@ def on_the_spiral(turns: float) -> tuple[float, float]:
 # The DC plug and the USB-A plug have 0.2-0.4 mm of play: the 0.29 mm pitch of the spiral
 # finds them from anywhere. The USB-C plug has 0.05 mm: the spiral finds it where its
 # path crosses the opening, not from any offset.
+@pytest.mark.episode
 @pytest.mark.parametrize(
     ("peg", "offset"),
     [

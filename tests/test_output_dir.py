@@ -77,6 +77,7 @@ def test_prepare_dir_reports_files_in_the_way(tmp_path: Path) -> None:
     assert prepare_dir(tmp_path / "new" / "deeper").is_dir()
 
 
+@pytest.mark.episode
 def test_symlinks_planted_in_out_are_not_followed_by_a_run(tmp_path: Path) -> None:
     out, victim = tmp_path / "out", tmp_path / "victim"
     out.mkdir()
@@ -94,6 +95,7 @@ def test_symlinks_planted_in_out_are_not_followed_by_a_run(tmp_path: Path) -> No
     assert json.loads((out / "summary.json").read_text())["ticks"] == 30
 
 
+@pytest.mark.episode
 def test_a_second_run_on_the_same_out_is_refused(tmp_path: Path) -> None:
     out = prepare_dir(tmp_path / "out")
     with OutputLock(out):

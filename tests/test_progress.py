@@ -10,14 +10,11 @@ from pathlib import Path
 from typing import cast
 
 import pytest
-from three_holes import three_holes_config
+from episodes import FirstTimeRun
 
-from bt_insert.cli import progress
 from bt_insert.cli.progress import ProgressLine
 from bt_insert.cli.run import run_observers
-from bt_insert.factory import build_cell
-from bt_insert.runner import RunningEpisode, build_context, run_tree
-from bt_insert.trees.insertion import create_root
+from bt_insert.runner import RunningEpisode
 
 
 class _Terminal(io.StringIO):
@@ -25,22 +22,8 @@ class _Terminal(io.StringIO):
         return True
 
 
-def test_progress_line_shows_phase_attempt_and_force(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.setattr(progress, "REFRESH_S", 0.0)
-    # The line is cut to the terminal's width, which differs between a shell and a pytest
-    # worker process: wide enough for every part.
-    monkeypatch.setenv("COLUMNS", "400")
-    terminal = _Terminal()
-    config = three_holes_config()
-    run_tree(
-        create_root(config),
-        build_context(config, build_cell),
-        tmp_path,
-        observers=[ProgressLine(terminal)],
-    )
-    frames = terminal.getvalue().split("\r\x1b[2K")
+def test_progress_line_shows_phase_attempt_and_force(first_time_run: FirstTimeRun) -> None:
+    frames = first_time_run.progress.split("\r\x1b[2K")
     assert frames[-1] == ""  # cleared at the end
     shown = [frame for frame in frames if frame]
     assert any("Detect Holes" in frame for frame in shown)

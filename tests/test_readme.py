@@ -30,7 +30,7 @@ def readme_code(section: str, language: str = "python", index: int = 0) -> str:
     return str(blocks[index])
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_unit_testing_example_runs_with_the_installed_plugin(pytester: pytest.Pytester) -> None:
     # A fresh directory and process, as in a user's project: the fixtures come from the
     # entry point of the installed package, with the plugin's default configuration.
@@ -48,7 +48,7 @@ def test_the_custom_tree_excerpt_is_the_examples_code() -> None:
     assert [line for line in source if line in excerpt] == excerpt
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_run_tree_example_runs_with_its_observer(tmp_path: Path) -> None:
     import subprocess
     import sys

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 from collections import Counter, defaultdict
-from dataclasses import dataclass
 from importlib import import_module
 from pathlib import Path
 from typing import Any
@@ -14,64 +13,21 @@ from typing import Any
 import jsonschema
 import numpy as np
 import pytest
+from episodes import FirstTimeRun
 from google.protobuf import descriptor_pb2, descriptor_pool, unknown_fields
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from mcap.reader import make_reader
-from three_holes import THREE_HOLES, three_holes_config
+from three_holes import THREE_HOLES
 
 import bt_insert
-from bt_insert import blackboard
 from bt_insert.config import Config, with_overrides
-from bt_insert.factory import build_cell
-from bt_insert.recording import SENSOR_FRAME, TOPICS, McapRecorder
-from bt_insert.runner import EpisodeResult, build_context, run_tree
+from bt_insert.recording import SENSOR_FRAME, TOPICS
 from bt_insert.status import read_log
-from bt_insert.trees.insertion import create_root
 
 
-@dataclass
-class Recorded:
-    """One recorded episode and what the executive believed during it (mm)."""
-
-    path: Path
-    out: Path
-    config: Config
-    recorder: McapRecorder
-    result: EpisodeResult
-    cycles: int
-    samples: int
-    T_tool_camera: np.ndarray
-    overview_camera_pose: np.ndarray
-    overview_time_s: float
-    hole_centres_mm: dict[int, np.ndarray]
-
-
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory: pytest.TempPathFactory) -> Recorded:
-    folder = tmp_path_factory.mktemp("recorded")
-    config = three_holes_config()
-    context = build_context(config, build_cell)
-    recorder = McapRecorder(folder / "run.mcap")
-    result = run_tree(create_root(config), context, folder / "out", observers=[recorder])
-    overview: Any = blackboard.read_value("overview")
-    candidates: Any = blackboard.read_value("candidates")
-    return Recorded(
-        path=folder / "run.mcap",
-        out=folder / "out",
-        config=config,
-        recorder=recorder,
-        result=result,
-        cycles=context.loop.cycles,
-        samples=context.cell.ft_sensor.counters.samples,
-        T_tool_camera=np.asarray(context.cell.T_tool_camera, dtype=float),
-        overview_camera_pose=np.asarray(overview.T_world_camera, dtype=float),
-        overview_time_s=float(overview.timestamp),
-        hole_centres_mm={c.index: np.asarray(c.centroid_world, float) for c in candidates},
-    )
-
-
-def test_a_recorded_run_holds_every_topic_at_its_rate(recorded: Recorded) -> None:
-    with recorded.path.open("rb") as stream:
+def test_a_recorded_run_holds_every_topic_at_its_rate(first_time_run: FirstTimeRun) -> None:
+    recorded = first_time_run
+    with recorded.mcap.open("rb") as stream:
         reader = make_reader(stream)
         counts: Counter[str] = Counter()
         trees, wrench_times = [], []
@@ -156,6 +112,7 @@ def _decode_all(path: Path) -> tuple[dict[str, tuple[str, str]], dict[str, list[
     schemas: dict[str, tuple[str, str]] = {}
     messages: dict[str, list[Any]] = defaultdict(list)
     checked: set[str] = set()
+    validators: dict[bytes, Any] = {}
     with path.open("rb") as stream:
         reader = make_reader(stream)
         for schema, channel, record in reader.iter_messages():
@@ -175,7 +132,14 @@ def _decode_all(path: Path) -> tuple[dict[str, tuple[str, str]], dict[str, list[
             else:
                 assert (channel.message_encoding, schema.encoding) == ("json", "jsonschema")
                 decoded = json.loads(record.data)
-                jsonschema.validate(decoded, json.loads(schema.data))
+                if schema.data not in validators:
+                    # As jsonschema.validate does on every call: the schema itself is
+                    # checked, then the validator its $schema names is built, once here.
+                    document = json.loads(schema.data)
+                    validator_class = jsonschema.validators.validator_for(document)
+                    validator_class.check_schema(document)
+                    validators[schema.data] = validator_class(document)
+                validators[schema.data].validate(decoded)
             messages[channel.topic].append((record.log_time, decoded))
         stream.seek(0)
         reader = make_reader(stream)
@@ -183,8 +147,20 @@ def _decode_all(path: Path) -> tuple[dict[str, tuple[str, str]], dict[str, list[
     return schemas, messages, extras
 
 
-def test_every_channel_decodes_with_the_official_schemas_in_metres(recorded: Recorded) -> None:
-    schemas, messages, _extras = _decode_all(recorded.path)
+Decoded = tuple[dict[str, tuple[str, str]], dict[str, list[Any]], Any]
+
+
+@pytest.fixture(scope="module")
+def decoded(first_time_run: FirstTimeRun) -> Decoded:
+    """The recording of the shared episode, every message decoded and checked once."""
+    return _decode_all(first_time_run.mcap)
+
+
+def test_every_channel_decodes_with_the_official_schemas_in_metres(
+    first_time_run: FirstTimeRun, decoded: Decoded
+) -> None:
+    recorded = first_time_run
+    schemas, messages, _extras = decoded
     assert schemas == {
         "/tree": ("bt_insert.TreeSnapshot", "json"),
         "/ft/wrench": ("bt_insert.WrenchStamped", "json"),
@@ -267,8 +243,11 @@ def test_every_channel_decodes_with_the_official_schemas_in_metres(recorded: Rec
     assert min(w["force"]["z"] for _t, w in messages["/ft/wrench"]) < -1.0
 
 
-def test_metadata_and_the_summary_attachment_describe_the_run(recorded: Recorded) -> None:
-    _schemas, _messages, (metadata, attachments) = _decode_all(recorded.path)
+def test_metadata_and_the_summary_attachment_describe_the_run(
+    first_time_run: FirstTimeRun, decoded: Decoded
+) -> None:
+    recorded = first_time_run
+    _schemas, _messages, (metadata, attachments) = decoded
     records = {record.name: record.metadata for record in metadata}
     assert set(records) == {"configuration", "run", "outcome"}
     rebuilt = with_overrides(

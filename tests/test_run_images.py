@@ -3,43 +3,14 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
-from three_holes import three_holes_config
+from episodes import WrongYawRun
 
 from bt_insert.config import YAW_CANDIDATE_COUNTS
-from bt_insert.factory import build_cell
-from bt_insert.runner import build_context, run_tree
-from bt_insert.scoring.answer import Answer, Scorer
 from bt_insert.status.overview import annotate_overview
-from bt_insert.testing import DemotingScorer
-from bt_insert.trees.insertion import create_root
-from bt_insert.views import ViewPair
-
-
-class _Spy:
-    """Keeps every image a scorer is asked about."""
-
-    def __init__(self, inner: Scorer) -> None:
-        self.inner, self.name = inner, inner.name
-        self.calls: list[list[np.ndarray]] = []
-
-    def _keep(self, peg: ViewPair, pairs: Sequence[ViewPair]) -> None:
-        images = [peg.cross.image, peg.angled.image]
-        for pair in pairs:
-            images += [pair.cross.image, pair.angled.image]
-        self.calls.append([image.copy() for image in images])
-
-    def score_holes(self, peg: ViewPair, holes: Sequence[ViewPair]) -> list[Answer]:
-        self._keep(peg, holes)
-        return list(self.inner.score_holes(peg, holes))
-
-    def score_rotations(self, peg: ViewPair, rotations: Sequence[ViewPair]) -> list[Answer]:
-        self._keep(peg, rotations)
-        return list(self.inner.score_rotations(peg, rotations))
 
 
 def _rgb(path: Path) -> np.ndarray:
@@ -49,18 +20,14 @@ def _rgb(path: Path) -> np.ndarray:
 
 
 def test_views_hold_the_exact_scorer_inputs_and_the_overview_shows_every_attempt(
-    tmp_path: Path,
+    wrong_yaw_run: WrongYawRun,
 ) -> None:
-    config = three_holes_config(insertion__spiral__turns=3.0)
-    context = build_context(config, build_cell)
-    spy = _Spy(DemotingScorer(context.scorer, rotations=True))
-    context.scorer = spy
-    result = run_tree(create_root(config), context, tmp_path)
-    index = json.loads((tmp_path / "views" / "index.json").read_text())
+    config, result, out = wrong_yaw_run.config, wrong_yaw_run.result, wrong_yaw_run.out
+    index = json.loads((out / "views" / "index.json").read_text())
     assert [call["query"] for call in index["calls"]] == ["holes", "rotations"]
     assert len(index["calls"][1]["answers"]) == YAW_CANDIDATE_COUNTS[config.scoring.yaw_candidates]
-    for call, images in zip(index["calls"], spy.calls, strict=True):
-        folder = tmp_path / "views" / call["folder"]
+    for call, images in zip(index["calls"], wrong_yaw_run.scorer_inputs, strict=True):
+        folder = out / "views" / call["folder"]
         names = ["peg_cross.png", "peg_angled.png"]
         for k in range(len(call["answers"])):
             names += [f"{k:02d}_cross.png", f"{k:02d}_angled.png"]
@@ -69,7 +36,7 @@ def test_views_hold_the_exact_scorer_inputs_and_the_overview_shows_every_attempt
             assert np.array_equal(_rgb(folder / name), image), name
     # The overview on file is the annotation of what the run found and did.
     assert len(result.attempts) == 2
-    written = _rgb(tmp_path / "overview.png")
+    written = _rgb(out / "overview.png")
     assert written.shape[1] > 1000 and written.shape[0] > 300
     red, green = np.array([230, 50, 40]), np.array([40, 200, 40])
     assert (np.abs(written.astype(int) - red).sum(axis=2) == 0).any()  # the failed attempt

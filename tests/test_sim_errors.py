@@ -136,7 +136,7 @@ def _localisation_errors(cell: Cell) -> list[float]:
     return out
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_an_injected_calibration_error_reaches_perception() -> None:
     medians = []
     for mm, deg in ((0.0, 0.0), (1.5, 0.25), (3.0, 0.5)):

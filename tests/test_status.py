@@ -10,11 +10,9 @@ from typing import Any
 
 import py_trees
 import pytest
-from three_holes import three_holes_config
+from episodes import FirstTimeRun
 
 from bt_insert.errors import InputError
-from bt_insert.factory import build_cell
-from bt_insert.runner import RunningEpisode, build_context, run_tree
 from bt_insert.status import (
     STATUS_COLOURS,
     TYPE_COLOURS,
@@ -29,7 +27,6 @@ from bt_insert.status import (
     select_tick,
     snapshot,
 )
-from bt_insert.trees.insertion import create_root
 
 KEY = "/insert/contact_height_mm"
 
@@ -162,34 +159,18 @@ def test_a_delta_carries_structure_changes_and_unset_keys() -> None:
     assert rebuilt == after
 
 
-@pytest.mark.slow
 def test_an_episode_log_rebuilds_every_tick_exactly_and_is_twenty_times_smaller(
-    tmp_path: Path,
+    first_time_run: FirstTimeRun,
 ) -> None:
-    config = three_holes_config()
-    context = build_context(config, build_cell)
-    captured: list[dict[str, Any]] = []
-
-    class Keep:
-        """Keeps the full snapshot of every line the log writes."""
-
-        def started(self, episode: RunningEpisode) -> None:
-            episode.log.subscribe(lambda _line, snap: captured.append(copy.deepcopy(snap)))
-
-        def ticked(self, episode: RunningEpisode) -> None:
-            pass
-
-        def finished(self, episode: RunningEpisode, result: object) -> None:
-            pass
-
-    run_tree(create_root(config), context, tmp_path, observers=[Keep()])
-    rebuilt = read_log(tmp_path / "ticks.jsonl")
+    captured = first_time_run.snapshots
+    log = first_time_run.out / "ticks.jsonl"
+    rebuilt = read_log(log)
     assert len(rebuilt) == len(captured) > 100
     for full, again in zip(captured, rebuilt, strict=True):
         assert again == full, f"tick {full['tick']} differs"
     # Against the same log with every line a full snapshot (the old format).
     full_bytes = sum(len(json.dumps(s, separators=(",", ":"))) + 1 for s in captured)
-    delta_bytes = (tmp_path / "ticks.jsonl").stat().st_size
+    delta_bytes = log.stat().st_size
     assert full_bytes / delta_bytes >= 20, (full_bytes, delta_bytes)
 
 

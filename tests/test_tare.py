@@ -139,6 +139,7 @@ def _episode(tmp_path: Path, name: str, settings: str) -> dict:
     return summary
 
 
+@pytest.mark.episode
 def test_a_realistic_episode_needs_the_tare(tmp_path: Path) -> None:
     # The realistic preset's sensor reads its start-up offset and the gripper's weight.
     off = _episode(tmp_path, "off", "cell:\n  ft:\n    tare: 'off'\n")

@@ -7,8 +7,9 @@ import math
 from pathlib import Path
 
 import pytest
+from episodes import FirstTimeRun, WrongYawRun
 from py_trees.common import Status
-from three_holes import three_holes_config
+from three_holes import SHORT_SPIRAL, three_holes_config
 
 from bt_insert.cli import main
 from bt_insert.config import Config
@@ -31,25 +32,25 @@ def _run(config: Config, out: Path, **demote: bool) -> tuple[EpisodeResult, obje
     return run_tree(create_root(config), context, out), cell
 
 
-def test_correct_hole_first_time_and_files(tmp_path: Path) -> None:
-    result, _ = _run(three_holes_config(), tmp_path)
+def test_correct_hole_first_time_and_files(first_time_run: FirstTimeRun, tmp_path: Path) -> None:
+    result, out = first_time_run.result, first_time_run.out
     assert result.outcome == Outcome.INSERTED, result.reason
     assert len(result.attempts) == 1
     names = result.ground_truth["hole_names"]
     assert names[result.chosen_hole] == "hdmi"
     assert result.ground_truth["inserted_hole"] == "hdmi"
     # Rendered files hold every behaviour with its status; the log's last line is final.
-    svg = (tmp_path / "tree.svg").read_text()
-    text = (tmp_path / "tree.txt").read_text()
-    snaps = read_log(tmp_path / "ticks.jsonl")
+    svg = (out / "tree.svg").read_text()
+    text = (out / "tree.txt").read_text()
+    snaps = read_log(out / "ticks.jsonl")
     last = snaps[-1]
     for node in last["behaviours"].values():
         assert node["name"] in svg and node["name"] in text
-        assert node["colour"] in (tmp_path / "tree.dot").read_text()
+        assert node["colour"] in (out / "tree.dot").read_text()
     assert last["behaviours"][last["root"]]["status"] == "SUCCESS"
     assert last["blackboard"]["data"]["/insert/inserted"] == "True"
-    assert (tmp_path / "tree.png").stat().st_size > 0
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert (out / "tree.png").stat().st_size > 0
+    summary = json.loads((out / "summary.json").read_text())
     assert summary["exit_code"] == 0 and summary["attempts"][0]["outcome"] == "inserted"
     # Any tick of the log redraws through the command line.
     tick = snaps[len(snaps) // 2]["tick"]
@@ -57,7 +58,7 @@ def test_correct_hole_first_time_and_files(tmp_path: Path) -> None:
         main(
             [
                 "render",
-                str(tmp_path / "ticks.jsonl"),
+                str(out / "ticks.jsonl"),
                 "--tick",
                 str(tick),
                 "--out",
@@ -70,8 +71,9 @@ def test_correct_hole_first_time_and_files(tmp_path: Path) -> None:
     assert "Insert [*]" in redrawn
 
 
+@pytest.mark.episode
 def test_wrong_hole_ranked_first_leads_to_the_second_hole(tmp_path: Path) -> None:
-    config = three_holes_config(insertion__spiral__turns=3.0)
+    config = three_holes_config(**SHORT_SPIRAL)
     result, _ = _run(config, tmp_path, holes=True)
     assert result.outcome == Outcome.INSERTED, result.reason
     names = result.ground_truth["hole_names"]
@@ -81,9 +83,8 @@ def test_wrong_hole_ranked_first_leads_to_the_second_hole(tmp_path: Path) -> Non
     assert len([a for a in result.attempts if a.hole_rank == 0]) == config.insertion.n_se2
 
 
-def test_wrong_first_yaw_leads_to_the_second_yaw(tmp_path: Path) -> None:
-    config = three_holes_config(insertion__spiral__turns=3.0)
-    result, _ = _run(config, tmp_path, rotations=True)
+def test_wrong_first_yaw_leads_to_the_second_yaw(wrong_yaw_run: WrongYawRun) -> None:
+    result = wrong_yaw_run.result
     assert result.outcome == Outcome.INSERTED, result.reason
     assert [(a.hole_rank, a.yaw_rank) for a in result.attempts] == [(0, 0), (0, 1)]
     assert result.attempts[0].outcome in ("contact", "spiral")
@@ -91,8 +92,9 @@ def test_wrong_first_yaw_leads_to_the_second_yaw(tmp_path: Path) -> None:
     assert abs(math.degrees(angle_difference(result.attempts[1].world_yaw, truth))) < 4.0
 
 
+@pytest.mark.episode
 def test_exhausting_n_id_fails_with_the_reason(tmp_path: Path) -> None:
-    config = three_holes_config(insertion__n_id=1, insertion__spiral__turns=2.0)
+    config = three_holes_config(insertion__n_id=1, **SHORT_SPIRAL)
     result, _ = _run(config, tmp_path, holes=True)
     assert result.outcome == Outcome.NOT_INSERTED
     assert len(result.attempts) == config.insertion.n_se2
@@ -101,6 +103,7 @@ def test_exhausting_n_id_fails_with_the_reason(tmp_path: Path) -> None:
     assert result.ground_truth["inserted_hole"] is None
 
 
+@pytest.mark.episode
 def test_force_overload_halts_within_a_cycle_and_exits_3(tmp_path: Path) -> None:
     config = three_holes_config()
     cell = build_cell(config)
@@ -126,6 +129,7 @@ def test_force_overload_halts_within_a_cycle_and_exits_3(tmp_path: Path) -> None
     assert "safety abort" in result.reason
 
 
+@pytest.mark.episode
 def test_perception_only_tree_dry_run(tmp_path: Path) -> None:
     config = three_holes_config()
     cell = build_cell(config)
@@ -148,6 +152,7 @@ def test_cli_bad_config_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert main(["run", "--render", "every", "x", "--out", str(tmp_path / "o")]) == 2
 
 
+@pytest.mark.episode
 def test_dry_run_skips_hole_ranks_beyond_the_candidates(tmp_path: Path) -> None:
     from bt_insert import blackboard
 
@@ -165,6 +170,7 @@ def test_dry_run_skips_hole_ranks_beyond_the_candidates(tmp_path: Path) -> None:
     assert status["Estimate Yaw 4"] == status["Estimate Yaw 5"] == Status.INVALID  # never ran
 
 
+@pytest.mark.episode
 def test_the_insertion_corrects_for_the_peg_in_hand(tmp_path: Path) -> None:
     # A perfect cell but for the grasp: 1.4 mm off the tool centre point and turned 2 deg.
     config = three_holes_config(sim__peg_grasp_offset_mm=[1.2, -0.7], sim__peg_grasp_yaw_deg=2.0)

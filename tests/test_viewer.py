@@ -11,13 +11,13 @@ from typing import Any
 
 import pytest
 from browser import NODE_STATES, browser_context, page  # noqa: F401 - pytest fixtures
+from episodes import WrongYawRun
 from three_holes import three_holes_config
 
 from bt_insert.cli import main
 from bt_insert.factory import build_cell
 from bt_insert.runner import EpisodeResult, RunningEpisode, build_context, run_tree
 from bt_insert.status import read_log, select_tick
-from bt_insert.testing import DemotingScorer
 from bt_insert.trees.insertion import create_root
 from bt_insert.viewer.live import LiveServer
 
@@ -28,15 +28,11 @@ page fails the test instead of hanging it (a loaded machine may be many times sl
 
 
 @pytest.fixture(scope="module")
-def episode(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def episode(wrong_yaw_run: WrongYawRun) -> Path:
     """One simulated episode's output folder: a wrong first yaw, then the insertion."""
-    out = tmp_path_factory.mktemp("episode")
-    config = three_holes_config(insertion__spiral__turns=3.0)
-    context = build_context(config, build_cell)
-    context.scorer = DemotingScorer(context.scorer, rotations=True)
-    result = run_tree(create_root(config), context, out)
-    assert [a.outcome for a in result.attempts][-1] == "inserted" and len(result.attempts) > 1
-    return out
+    attempts = wrong_yaw_run.result.attempts
+    assert [a.outcome for a in attempts][-1] == "inserted" and len(attempts) > 1
+    return wrong_yaw_run.out
 
 
 def _check_tick(tab: Any, snap: dict[str, Any]) -> None:
@@ -205,6 +201,7 @@ class _Gate:
         pass
 
 
+@pytest.mark.episode
 def test_live_page_follows_the_run_and_ends_with_it(tmp_path: Path, page: Any) -> None:  # noqa: F811
     config = three_holes_config()
     server = LiveServer(0).start()

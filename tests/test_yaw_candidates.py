@@ -55,25 +55,25 @@ def test_more_than_four_yaws_need_the_fine_candidates() -> None:
 
 
 def _best_yaw_errors(scene: str, peg: str) -> tuple[dict[str, float], float]:
+    # Detection, views and hole ranking do not depend on the yaw candidates: perception
+    # runs once, and each mode estimates the yaw from what it found.
+    found = run_perception(sim_cell_config(scene=scene, peg=peg, seed=0))
+    name = found.hole_names[found.hole_ranking[0]]
+    assert name == peg
+    hole = found.truth.scene.hole(peg)
     errors = {}
-    capture = 0.0
     for mode in ("rect4", "fine"):
         config = sim_cell_config(scene=scene, peg=peg, seed=0, scoring__yaw_candidates=mode)
-        found = run_perception(config)
-        name = found.hole_names[found.hole_ranking[0]]
-        assert name == peg
         with simulated_context(config) as context, blackboard_values(**found.values()):
             estimate = EstimateYaw(hole_rank=0)
             tick_until_done(estimate, context)
             best: YawHypothesis = blackboard.read_value("yaw_hypotheses")[0][0]
-        hole = found.truth.scene.hole(peg)
         errors[mode] = hole.yaw_error_deg(best.world_yaw)
-        # What the hole's lead-in can turn a peg by, as the evaluation judges it.
-        capture = hole.spec.capture_yaw_deg
-    return errors, capture
+    # What the hole's lead-in can turn a peg by, as the evaluation judges it.
+    return errors, hole.spec.capture_yaw_deg
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 @pytest.mark.parametrize(("scene", "peg"), [("printed", "keyed-disc"), ("puzzle", "leaf")])
 def test_a_key_off_the_rectangle_grid_is_found_by_the_fine_candidates(scene: str, peg: str) -> None:
     errors, capture = _best_yaw_errors(scene, peg)

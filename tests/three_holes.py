@@ -19,3 +19,9 @@ def three_holes_config(**overrides: Any) -> Config:
     """
     values: dict[str, Any] = {"sim__preset": "ideal", **overrides}
     return sim_cell_config(scene=THREE_HOLES, peg="hdmi", seed=1, **values)
+
+
+SHORT_SPIRAL = {"insertion__spiral__max_radius_mm": 1.0, "insertion__spiral__turns": 3.5}
+"""The default spiral's pitch (0.29 mm) out to 1 mm instead of 6: on the ideal cell, whose
+insertion offsets stay below 0.3 mm, it still finds the hole, and it gives up on a wrong hole
+or yaw after 11 mm of path instead of 400. For the tests of what comes after the search."""
