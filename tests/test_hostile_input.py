@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-import time
+import re
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,8 @@ from bt_insert.cli import main
 from bt_insert.config import Config, load_config
 from bt_insert.errors import ConfigError, InputError
 from bt_insert.eval.dataset import write_category
-from bt_insert.sim.scene_file import load_scene
+from bt_insert.inputs import MAX_CONFIG_BYTES, MAX_SCENE_BYTES
+from bt_insert.sim.scene_file import MAX_POLYGON_VERTICES, load_scene
 from bt_insert.views import View, ViewPair
 
 NOT_UTF8 = b"insertion:\n  n_id: 2\n# \xff\xfe caf\xe9\n"
@@ -328,11 +329,12 @@ def test_bad_numbers_and_duplicate_keys_in_a_config_are_bad_input(
 def test_a_huge_config_is_refused_at_once(tmp_path: Path) -> None:
     lines = "".join(f"# padding line {i:07d} of a hostile file\n" for i in range(250_000))
     path = write(tmp_path / "huge.yaml", "insertion:\n  n_id: 2\n" + lines)
-    assert path.stat().st_size > 9_000_000
-    started = time.perf_counter()
-    with pytest.raises(ConfigError, match=r"huge.yaml: .* larger than the limit"):
+    size = path.stat().st_size
+    assert size > 9_000_000
+    # Refused on its size as the file system reports it, before a byte is read or parsed.
+    limit = f"huge.yaml: {size} bytes is larger than the limit of {MAX_CONFIG_BYTES}"
+    with pytest.raises(ConfigError, match=re.escape(limit)):
         load_config(path)
-    assert time.perf_counter() - started < 1.0
 
 
 def test_the_config_loader_uses_the_c_parser() -> None:
@@ -367,22 +369,40 @@ def test_bad_numbers_in_a_scene_are_bad_input(
     assert key in message
 
 
-def test_a_polygon_of_200k_vertices_is_refused_quickly(tmp_path: Path) -> None:
+def test_a_polygon_of_200k_vertices_is_refused_quickly(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from bt_insert.sim import shapes
+
+    # The simple-polygon check is quadratic in the vertices: it must never see more than
+    # the bound, whatever the file holds. Every polygon it is handed is counted.
+    checked: list[int] = []
+    is_self_intersecting = shapes.is_self_intersecting
+
+    def counted(poly: np.ndarray) -> bool:
+        checked.append(len(poly))
+        return is_self_intersecting(poly)
+
+    monkeypatch.setattr(shapes, "is_self_intersecting", counted)
     angles = np.linspace(0.0, 2 * np.pi, 200_000, endpoint=False)
     polygon = np.stack([5 * np.cos(angles), 5 * np.sin(angles)], axis=1).round(4).tolist()
     data = yaml.safe_load(scene_text())
     data["holes"][2]["outline"] = {"polygon": polygon}
     path = write(tmp_path / "scene.yaml", json.dumps(data))  # JSON is YAML, and more compact
-    started = time.perf_counter()
-    with pytest.raises(InputError, match=r"scene.yaml: (.* larger than the limit|holes\.2)"):
+    # Refused on its size, before it is read or parsed.
+    size = path.stat().st_size
+    limit = f"scene.yaml: {size} bytes is larger than the limit of {MAX_SCENE_BYTES}"
+    with pytest.raises(InputError, match=re.escape(limit)):
         load_scene(path)
-    assert time.perf_counter() - started < 2.0
     small = json.dumps({**data, "holes": data["holes"][:2]})
     data["holes"][2]["outline"] = {"polygon": polygon[::100]}
     write(tmp_path / "mid.yaml", json.dumps(data))
+    # Within the size limit, 2000 vertices are refused by the schema, before any check.
     with pytest.raises(InputError, match=r"holes\.2\.outline\.polygon: List should have at most"):
         load_scene(tmp_path / "mid.yaml")
+    assert checked == []
     assert load_scene(write(tmp_path / "two.yaml", small)).holes
+    assert checked and max(checked) <= MAX_POLYGON_VERTICES
 
 
 def test_duplicate_keys_in_a_scene_are_bad_input(tmp_path: Path) -> None:

@@ -285,18 +285,22 @@ def test_a_hostile_colour_or_name_never_reaches_dot_unescaped(tmp_path: Path) ->
 
 
 def test_dot_is_killed_after_its_timeout(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import time
+    import os
 
     import bt_insert.status.render
 
+    # A dot that never finishes: it notes its process id, then sleeps in that same process.
     slow = tmp_path / "dot"
-    slow.write_text("#!/bin/sh\nexec sleep 30\n")
+    pid_file = tmp_path / "dot.pid"
+    slow.write_text(f"#!/bin/sh\necho $$ > {pid_file}\nexec sleep 600\n")
     slow.chmod(0o755)
     monkeypatch.setattr(bt_insert.status.render.shutil, "which", lambda name: str(slow))
     monkeypatch.setattr(bt_insert.status.render, "DOT_TIMEOUT_S", 0.5)
     tree, _ = _run(tmp_path)
-    started = time.monotonic()
     with pytest.raises(InputError, match="took longer than"):
         render_snapshot(snapshot(tree.root, tick=1, time_s=0.0), tmp_path / "r")
-    assert time.monotonic() - started < 10.0
+    # Killed and reaped before the error was raised, not left sleeping.
+    if pid_file.is_file():  # absent if it was killed before its first line
+        with pytest.raises(ProcessLookupError):
+            os.kill(int(pid_file.read_text()), 0)
     assert (tmp_path / "r" / "tree.dot").is_file() and (tmp_path / "r" / "tree.txt").is_file()
