@@ -4,23 +4,27 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
-import torch
 from scoring_shapes import hole_view, pair, peg_view, rotated
-from tiny_vlm import TOKENS_PER_IMAGE, build_tiny_llava_onevision
 
 from bt_insert.config import ScoringConfig
 from bt_insert.errors import InputError
-from bt_insert.scoring.baselines import FeatureScorer, NameScorer, name_words
 from bt_insert.scoring.factory import build_scorer
 from bt_insert.scoring.prompt import layout
-from bt_insert.scoring.vlm import LocalVLM, TransformersScorer
 from bt_insert.views import ViewPair
+
+# torch and transformers are imported where they are used: at the top of this file they
+# cost every pytest process that collects it several seconds, whether it runs these or not.
+if TYPE_CHECKING:
+    from bt_insert.scoring.vlm import LocalVLM
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _one_torch_thread() -> Iterator[None]:
+    import torch
+
     # The tiny model's matrices are small: on a shared two-core machine extra threads only
     # contend (twenty times slower under load).
     threads = torch.get_num_threads()
@@ -31,11 +35,15 @@ def _one_torch_thread() -> Iterator[None]:
 
 @pytest.fixture(scope="module")
 def model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from tiny_vlm import build_tiny_llava_onevision
+
     return build_tiny_llava_onevision(tmp_path_factory.mktemp("tiny_llava_onevision"))
 
 
 @pytest.fixture(scope="module")
 def vlm(model_dir: Path) -> LocalVLM:
+    from bt_insert.scoring.vlm import LocalVLM
+
     return LocalVLM.from_pretrained(model_dir, device="cpu")
 
 
@@ -63,6 +71,10 @@ def _image_runs(ids: list[int], image_id: int) -> list[tuple[int, int]]:
 
 @pytest.mark.parametrize("variant", ["two", "cross", "angled", "three"])
 def test_prompt_interleaves_images_with_their_sentences(vlm: LocalVLM, variant: str) -> None:
+    from tiny_vlm import TOKENS_PER_IMAGE
+
+    from bt_insert.scoring.vlm import TransformersScorer
+
     scorer = TransformersScorer(vlm, variant=variant)  # type: ignore[arg-type]
     prompt = layout(variant)  # type: ignore[arg-type]
     runs = _image_runs(scorer.query_ids, vlm.image_token_id)
@@ -98,6 +110,10 @@ def test_paper_prompt_text() -> None:
 def test_all_strategies_agree_on_full_vocabulary_probabilities(
     vlm: LocalVLM, peg: ViewPair, holes: list[ViewPair]
 ) -> None:
+    import torch
+
+    from bt_insert.scoring.vlm import TransformersScorer
+
     scorer = TransformersScorer(vlm, max_batch=2)  # three holes: two chunks
     reference = scorer.next_token_probabilities(peg, holes, "generate")
     assert reference.shape == (3, len(vlm.tokenizer))
@@ -112,6 +128,8 @@ def test_all_strategies_agree_on_full_vocabulary_probabilities(
 def test_answers_are_the_larger_of_yes_and_no(
     vlm: LocalVLM, peg: ViewPair, holes: list[ViewPair]
 ) -> None:
+    from bt_insert.scoring.vlm import TransformersScorer
+
     scorer = TransformersScorer(vlm)
     probabilities = scorer.next_token_probabilities(peg, holes)
     for row, answer in zip(probabilities, scorer.score_holes(peg, holes), strict=True):
@@ -124,6 +142,8 @@ def test_answers_are_the_larger_of_yes_and_no(
 def test_prefix_cache_is_computed_once_per_peg(
     vlm: LocalVLM, peg: ViewPair, holes: list[ViewPair]
 ) -> None:
+    from bt_insert.scoring.vlm import TransformersScorer
+
     scorer = TransformersScorer(vlm, max_batch=8)
     suffix = len(scorer.query_ids) - scorer.split
     vlm.stats.reset()
@@ -150,6 +170,10 @@ def test_prefix_cache_is_computed_once_per_peg(
 def test_factory_loads_the_model_through_from_pretrained(
     model_dir: Path, peg: ViewPair, holes: list[ViewPair]
 ) -> None:
+    import torch
+
+    from bt_insert.scoring.vlm import TransformersScorer
+
     config = ScoringConfig.model_validate(
         {
             "scorer": "vlm",
@@ -167,6 +191,7 @@ def test_factory_loads_the_model_through_from_pretrained(
 
 def test_factory_loads_a_model_once_per_process(model_dir: Path) -> None:
     from bt_insert.scoring.factory import clear_model_cache
+    from bt_insert.scoring.vlm import TransformersScorer
 
     config = ScoringConfig.model_validate(
         {"scorer": "vlm", "vlm": {"model_path": str(model_dir), "device": "cpu"}}
@@ -183,6 +208,8 @@ def test_factory_loads_a_model_once_per_process(model_dir: Path) -> None:
 
 
 def test_missing_model_names_the_path(tmp_path: Path) -> None:
+    from bt_insert.scoring.vlm import LocalVLM, TransformersScorer
+
     missing = tmp_path / "no-such-model"
     with pytest.raises(InputError, match=r"no-such-model.*present locally"):
         TransformersScorer.from_pretrained(missing)
@@ -195,18 +222,26 @@ def test_missing_model_names_the_path(tmp_path: Path) -> None:
 
 
 def test_yes_must_be_a_single_token(tmp_path: Path) -> None:
+    from tiny_vlm import build_tiny_llava_onevision
+
+    from bt_insert.scoring.vlm import TransformersScorer
+
     folder = build_tiny_llava_onevision(tmp_path / "split_yes", single_token_answers=False)
     with pytest.raises(InputError, match="'Yes' into 3 tokens"):
         TransformersScorer.from_pretrained(folder, device="cpu")
 
 
 def test_three_view_variant_needs_depth(vlm: LocalVLM, holes: list[ViewPair]) -> None:
+    from bt_insert.scoring.vlm import TransformersScorer
+
     flat_peg = pair(peg_view("usb_a", with_depth=False))
     with pytest.raises(InputError, match="depth"):
         TransformersScorer(vlm, variant="three").score_holes(flat_peg, holes)
 
 
 def test_feature_baseline_ranks_identical_views_first(vlm: LocalVLM, holes: list[ViewPair]) -> None:
+    from bt_insert.scoring.baselines import FeatureScorer
+
     scorer = FeatureScorer(vlm)
     # The peg shown with exactly the second hole's images is maximally similar to it.
     twin = holes[1]
@@ -220,6 +255,8 @@ def test_feature_baseline_ranks_identical_views_first(vlm: LocalVLM, holes: list
 def test_name_baseline_generates_and_compares_names(
     vlm: LocalVLM, peg: ViewPair, holes: list[ViewPair]
 ) -> None:
+    from bt_insert.scoring.baselines import NameScorer
+
     scorer = NameScorer(vlm, max_new_tokens=3)
     names = scorer.names(holes, "hole")
     assert len(names) == len(holes) and all(isinstance(name, str) for name in names)
@@ -231,12 +268,18 @@ def test_name_baseline_generates_and_compares_names(
 
 
 def test_name_words_normalise_generated_names() -> None:
+    from bt_insert.scoring.baselines import name_words
+
     assert name_words("USB-C port.") == {"usbc"}
     assert name_words("An HDMI connector") == {"hdmi"}
     assert name_words("") == frozenset()
 
 
 def test_repeated_candidates_run_once(vlm: LocalVLM, peg: ViewPair, holes: list[ViewPair]) -> None:
+    import torch
+
+    from bt_insert.scoring.vlm import TransformersScorer
+
     scorer = TransformersScorer(vlm)
     suffix = len(scorer.query_ids) - scorer.split
     vlm.stats.reset()
@@ -248,6 +291,8 @@ def test_repeated_candidates_run_once(vlm: LocalVLM, peg: ViewPair, holes: list[
 
 
 def test_prefix_attention_backend_needs_no_mask_only_when_unpadded(vlm: LocalVLM) -> None:
+    import torch
+
     from bt_insert.scoring import prefix_attention
 
     assert vlm.prefix_attention
