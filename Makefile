@@ -13,13 +13,18 @@ OUT ?= out
 demo: $(STAMP)
 	$(VENV)/bin/bt-insert run --cell sim --scene nuc-backpanel --peg hdmi --seed 0 --out $(OUT)
 
+# Every test process (each worker, the command line run in a subprocess, an evaluation's
+# worker processes) loads the modules compiled and assertion-rewritten once, also where the
+# environment asks Python not to write them (PYTHONDONTWRITEBYTECODE).
+TEST_ENV := PYTHONDONTWRITEBYTECODE=
+
 # One pytest worker per core (two here); worksteal evens out the whole-tree episodes.
 test: $(STAMP)
-	$(PY) -m pytest -n auto --dist worksteal
+	$(TEST_ENV) $(PY) -m pytest -n auto --dist worksteal
 
 # The inner loop: unit and behaviour tests, no whole-tree episodes (the `episode` marker).
 test-fast: $(STAMP)
-	$(PY) -m pytest -n auto --dist worksteal -m "not episode"
+	$(TEST_ENV) $(PY) -m pytest -n auto --dist worksteal -m "not episode"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check bt_insert trees drivers tests benchmarks examples
