@@ -87,6 +87,7 @@ def test_the_wrists_compression_is_not_depth() -> None:
     assert math.isnan(uncompressed_drop(math.nan, 12.0, 1.0, 40.0))
 
 
+@pytest.mark.episode
 def test_a_seated_plug_is_accepted_although_the_touch_beside_was_0_9_mm_off(
     sim_perception: PerceptionResult, sim_context: Context
 ) -> None:
@@ -116,6 +117,7 @@ def test_a_seated_plug_is_accepted_although_the_touch_beside_was_0_9_mm_off(
         assert record.reference_height_mm == pytest.approx(touched, abs=0.2)
 
 
+@pytest.mark.episode
 def test_a_hole_4_mm_off_its_estimate_is_found_by_the_next_attempt_through_the_update(
     sim_perception: PerceptionResult, sim_context: Context
 ) -> None:
