@@ -8,14 +8,23 @@ DEB_PACKAGES := graphviz libusb-1.0-0 libgl1 libgomp1 chromium
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: demo test lint typecheck bench docs system-deps venv clean
+.PHONY: demo test test-fast lint typecheck bench docs docs-images system-deps venv clean
 
 demo: $(STAMP)
 	$(VENV)/bin/bt-insert run --cell sim --scene nuc-backpanel --peg hdmi --seed 0 --out $(OUT)
 
+# Every test process (each worker, the command line run in a subprocess, an evaluation's
+# worker processes) loads the modules compiled and assertion-rewritten once, also where the
+# environment asks Python not to write them (PYTHONDONTWRITEBYTECODE).
+TEST_ENV := PYTHONDONTWRITEBYTECODE=
+
 # One pytest worker per core (two here); worksteal evens out the whole-tree episodes.
 test: $(STAMP)
-	$(PY) -m pytest -n auto --dist worksteal
+	$(TEST_ENV) $(PY) -m pytest -n auto --dist worksteal
+
+# The inner loop: unit and behaviour tests, no whole-tree episodes (the `episode` marker).
+test-fast: $(STAMP)
+	$(TEST_ENV) $(PY) -m pytest -n auto --dist worksteal -m "not episode"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check bt_insert trees drivers tests benchmarks examples
@@ -24,8 +33,12 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy bt_insert trees drivers examples
 
-# The README's pictures: the viewer as the test suite's browser shows it, and the overview.
+# The configuration reference, from the models' field descriptions (a test checks it is current).
 docs: $(STAMP)
+	$(PY) -m bt_insert.config_reference --out docs/configuration.md
+
+# The pictures in docs/: the viewer as the test suite's browser shows it, and the overview.
+docs-images: $(STAMP)
 	BT_INSERT_DOCS=docs $(PY) -m pytest -q tests/test_viewer.py -k replay
 
 # The benchmarks' baselines (open3d) are the `bench` extra, not part of the default install.

@@ -46,6 +46,45 @@ def dying_job(job: EpisodeJob) -> EpisodeResult:
     return EpisodeResult(job.index, {"key": job.key}, {"notes/seen.txt": job.key.encode()})
 
 
+def counting_job(job: EpisodeJob) -> EpisodeResult:
+    """A job that hands on the keys of its group's earlier jobs, plus its own."""
+    seen = [*(job.carry or {}).get("seen", []), job.key]
+    return EpisodeResult(job.index, {"seen": seen}, carry={"seen": seen})
+
+
+def _chained_jobs() -> list[EpisodeJob]:
+    return [
+        EpisodeJob(index=n, key=f"episodes/e{n}", config={}, seed=n, group=n % 2) for n in range(5)
+    ]
+
+
+def _run_chained(backend: Any, out: Path) -> dict[int, Any]:
+    done: dict[int, Any] = {}
+    backend.run(
+        counting_job,
+        _chained_jobs(),
+        out,
+        lambda job, record: done.__setitem__(job.index, record),
+        lambda job, reason, infrastructure: pytest.fail(reason),
+    )
+    return done
+
+
+CHAINED = {
+    0: {"seen": ["episodes/e0"]},
+    1: {"seen": ["episodes/e1"]},
+    2: {"seen": ["episodes/e0", "episodes/e2"]},
+    3: {"seen": ["episodes/e1", "episodes/e3"]},
+    4: {"seen": ["episodes/e0", "episodes/e2", "episodes/e4"]},
+}
+"""Each job sees what the earlier jobs of its group (the same parity) handed on."""
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_group_hands_each_job_what_the_one_before_left(tmp_path: Path, workers: int) -> None:
+    assert _run_chained(LocalBackend(workers=workers), tmp_path / "out") == CHAINED
+
+
 def _jobs(tmp_path: Path) -> list[EpisodeJob]:
     plans = [("once", 0), ("always", 0), (None, 1), ("raise", 2)]
     return [
@@ -121,7 +160,7 @@ def test_backend_options_are_checked() -> None:
         make_backend("local", workers=0)
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_dying_local_worker_is_retried_once(tmp_path: Path) -> None:
     jobs = _jobs(tmp_path)
     done, lost = _run(LocalBackend(workers=2), jobs, tmp_path / "out")
@@ -145,7 +184,7 @@ def local_ray() -> Iterator[Any]:
         ray.shutdown()
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_a_dying_ray_worker_is_retried_once(local_ray: Any, tmp_path: Path) -> None:
     backend = make_backend("ray")
     assert backend.workers == 2 and backend.describe()["backend"] == "ray"
@@ -153,7 +192,13 @@ def test_a_dying_ray_worker_is_retried_once(local_ray: Any, tmp_path: Path) -> N
     _check_deaths(done, lost, tmp_path / "out")
 
 
-@pytest.mark.slow
+def test_a_ray_group_hands_each_job_what_the_one_before_left(
+    local_ray: Any, tmp_path: Path
+) -> None:
+    assert _run_chained(make_backend("ray"), tmp_path / "out") == CHAINED
+
+
+@pytest.mark.episode
 def test_a_model_on_a_cluster_without_gpus_loads_once_per_node(
     local_ray: Any, tmp_path: Path
 ) -> None:
@@ -166,7 +211,7 @@ def test_a_model_on_a_cluster_without_gpus_loads_once_per_node(
     assert sorted(done) == [0, 1] and not lost
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_sigterm_stops_the_ray_driver_and_is_reported(local_ray: Any, tmp_path: Path) -> None:
     from bt_insert.errors import Outcome
 
@@ -192,7 +237,7 @@ def _comparable(value: Any) -> Any:
     return value
 
 
-@pytest.mark.slow
+@pytest.mark.episode
 def test_ray_gives_the_episodes_of_the_local_backend(local_ray: Any, tmp_path: Path) -> None:
     from bt_insert.cli import main
     from bt_insert.eval.e2e import run_e2e
