@@ -34,7 +34,8 @@ Point = tuple[float, float]
 _PEAK_RADIUS_MM = 1.0
 """Disc around the mode and the mean whose masses decide where a search starts."""
 _PEAK_RATIO = 2.0
-"""The mode must hold this many times the mean's mass to be searched from."""
+"""The mode must hold this many times the mass of the mean and of the point opposite it
+to be searched from."""
 
 
 @dataclass(frozen=True)
@@ -256,13 +257,18 @@ class HoleBelief:
 
     def _peaked(self, p: FloatArray, mode: Point, mean: Point) -> bool:
         # A search from the mode pays only when the mode holds clearly more than the mean
-        # does around it (an entry's sharp peak); after a centred miss the belief is a
-        # ring whose mode is an arbitrary point of it, and the search stays on the mean.
+        # does around it, and more than the point opposite it across the mean (an entry's
+        # sharp peak, a pause on one side). After a centred miss the belief is a ring:
+        # its depleted centre holds less than any point of the ring, but the mode is an
+        # arbitrary one of them, as likely as the point opposite, and the search stays on
+        # the mean.
         step = float(self._x[1] - self._x[0]) if len(self._x) > 1 else 1.0
         radius = max(_PEAK_RADIUS_MM, 2.0 * step)
+        opposite = (2.0 * mean[0] - mode[0], 2.0 * mean[1] - mode[1])
         at_mode = float(p[self._squared_distance(mode) <= radius**2].sum())
         at_mean = float(p[self._squared_distance(mean) <= radius**2].sum())
-        return at_mode > _PEAK_RATIO * at_mean
+        at_opposite = float(p[self._squared_distance(opposite) <= radius**2].sum())
+        return at_mode > _PEAK_RATIO * max(at_mean, at_opposite)
 
     def mass_within(self, centre_xy_mm: Point, radius_mm: float) -> float:
         """Probability that the hole centre lies within ``radius_mm`` of a point.

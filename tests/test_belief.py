@@ -55,6 +55,17 @@ def test_a_missed_search_moves_mass_out_of_the_disc_it_covered() -> None:
     assert after.estimate().spread_mm > before.estimate().spread_mm
 
 
+@pytest.mark.parametrize("radius", [1.0, 2.0, 3.0])
+def test_after_a_centred_miss_the_next_search_starts_from_the_mean_not_a_point_of_the_ring(
+    radius: float,
+) -> None:
+    # The disc searched without entering leaves a ring; its highest cell is an accident
+    # of the grid and of the spiral's path, as likely as the cell across the ring.
+    estimate = prior().searched((100.0, -20.0), radius, 0.5, 0.7).estimate()
+    assert estimate.mode_xy_mm == pytest.approx(estimate.mean_xy_mm, abs=1e-9)
+    assert estimate.mean_xy_mm == pytest.approx((100.0, -20.0), abs=0.05)
+
+
 def test_a_hole_3_mm_off_missed_by_the_first_spiral_is_found_by_the_next() -> None:
     """A first spiral of 2 mm around the estimate misses a hole 3 mm east; the search that
     follows from the updated belief reaches it."""
