@@ -758,6 +758,33 @@ class WorkspaceConfig(Section):
         return self
 
 
+class TransitConfig(Section):
+    """Trajectory limits of moves that stay clear of every surface the cell may hold.
+
+    A position-controlled move whose whole path lies at least ``insertion.plate_clearance_mm``
+    above the highest plate perception reported (the camera's views, the moves between
+    them) cannot meet the plate before it brakes to its target, so it runs at these
+    limits instead of ``motion``'s. Every move nearer the plate keeps ``motion``'s, and
+    the last millimetres are the force-guarded descents.
+    """
+
+    enabled: bool = Field(True, description="Use these limits for moves clear of the plate")
+    max_velocity_mm_s: float = Field(
+        350.0,
+        ge=0.1,
+        le=5000,
+        description=(
+            "Top speed of a transit move: below 1.5 mm per 3.5 ms cycle, the MELFA"
+            " real-time link's default cell.robot.max_step_mm"
+        ),
+    )
+    max_acceleration_mm_s2: float = Field(2500.0, ge=1, le=1e5)
+    max_jerk_mm_s3: float = Field(25000.0, ge=10, le=1e7)
+    max_angular_velocity_rad_s: float = Field(3.0, ge=1e-3, le=20)
+    max_angular_acceleration_rad_s2: float = Field(15.0, ge=1e-2, le=1000)
+    max_angular_jerk_rad_s3: float = Field(150.0, ge=0.1, le=1e5)
+
+
 class MotionConfig(Section):
     """Trajectory limits (ruckig), control law and tolerances."""
 
@@ -795,6 +822,7 @@ class MotionConfig(Section):
     )
     admittance: AdmittanceConfig = AdmittanceConfig()
     workspace: WorkspaceConfig = WorkspaceConfig()
+    transit: TransitConfig = TransitConfig()
 
     @model_validator(mode="after")
     def _crossing_fits(self) -> MotionConfig:
@@ -1499,6 +1527,22 @@ class Config(Section):
             raise ValueError(
                 f"insertion.seat.force_n ({self.insertion.seat.force_n} N) must be at most "
                 f"{SEAT_SAFETY_SHARE:.0%} of safety.max_force_n ({self.safety.max_force_n} N)"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _transit_within_robot_step(self) -> Config:
+        # The real-time link refuses a setpoint further than max_step_mm from the previous
+        # one: a transit move planned faster would stop the arm with a link fault.
+        if self.cell.kind != "real" or not self.motion.transit.enabled:
+            return self
+        robot = self.cell.robot
+        step = self.motion.transit.max_velocity_mm_s * robot.cycle_time_s
+        if step > robot.max_step_mm:
+            raise ValueError(
+                f"motion.transit.max_velocity_mm_s = {self.motion.transit.max_velocity_mm_s:g}"
+                f" mm/s moves {step:.2f} mm per {robot.cycle_time_s * 1000:g} ms cycle, more"
+                f" than cell.robot.max_step_mm = {robot.max_step_mm:g} mm"
             )
         return self
 

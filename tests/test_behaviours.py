@@ -282,6 +282,24 @@ def test_capture_views_estimates_the_peg_in_hand(sim_perception: PerceptionResul
         assert "in hand" in behaviour.feedback_message
 
 
+def test_capture_views_moves_at_transit_speed_clear_of_the_plate(
+    sim_perception: PerceptionResult,
+) -> None:
+    """The views are taken 300 mm above the plate: their moves need not crawl."""
+    ticks = {}
+    for transit in (True, False):
+        config = three_holes_config(motion__transit__enabled=transit)
+        with (
+            simulated_context(config) as context,
+            blackboard_values(**sim_perception.values("candidates")),
+        ):
+            behaviour = CaptureViews()
+            tree = tick_until_done(behaviour, context, max_ticks=40_000)
+            assert behaviour.status == Status.SUCCESS, behaviour.feedback_message
+            ticks[transit] = tree.count
+    assert ticks[True] < 0.8 * ticks[False]
+
+
 def test_peg_views_from_files_give_no_in_hand_estimate(
     sim_perception: PerceptionResult, tmp_path: Path
 ) -> None:

@@ -128,3 +128,14 @@ def test_limits_too_slow_to_cross_the_workspace_are_refused(
     # Within the bound it is accepted: the bound is the key to raise for slow work.
     relaxed = {"max_velocity_mm_s": 0.1, "max_primitive_s": 20_000}
     assert config_from_dict({"motion": relaxed}, "CELL.yaml").motion.max_velocity_mm_s == 0.1
+
+
+def test_a_transit_faster_than_the_real_time_link_allows_is_refused() -> None:
+    real = {"kind": "real", "robot": {"max_step_mm": 1.0}}
+    with pytest.raises(
+        ConfigError, match=r"motion\.transit\.max_velocity_mm_s = 350 .* cell\.robot\.max_step_mm"
+    ):
+        config_from_dict({"cell": real})
+    assert config_from_dict({"cell": {"kind": "real"}}).motion.transit.enabled
+    off = {"cell": real, "motion": {"transit": {"enabled": False}}}
+    assert not config_from_dict(off).motion.transit.enabled

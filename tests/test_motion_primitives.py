@@ -36,6 +36,7 @@ from bt_insert.motion.primitives import (
     Unload,
     Wiggle,
     pose_error,
+    transit_floor_z_mm,
 )
 from bt_insert.motion.trajectory import MotionState
 
@@ -122,6 +123,37 @@ def test_move_to_reaches_a_tilted_pose_inside_the_limits() -> None:
     assert acceleration.max() <= motion.max_acceleration_mm_s2 * 1.001
     assert jerk.max() <= motion.max_jerk_mm_s3 * 1.001
     assert move.metrics.cycles == len(poses)
+
+
+def test_a_move_clear_of_the_floor_runs_at_transit_limits_and_one_below_at_motions() -> None:
+    motion = CONFIG.motion
+    target = tool_down_pose(250.0, 0.0, 300.0, 0.4)
+    fast = MoveTo(target, CONFIG, transit_floor_z_mm=100.0)
+    _, poses = drive(fast, AT_100)
+    assert fast.status is PrimitiveStatus.SUCCEEDED, fast.reason
+    speed, acceleration, _ = derivatives(poses)
+    assert motion.max_velocity_mm_s < speed.max() <= motion.transit.max_velocity_mm_s * 1.001
+    assert acceleration.max() <= motion.transit.max_acceleration_mm_s2 * 1.001
+    # The start lies below the floor: the path does too, so the motion limits hold.
+    slow = MoveTo(target, CONFIG, transit_floor_z_mm=100.5)
+    _, slow_poses = drive(slow, AT_100)
+    assert derivatives(slow_poses)[0].max() <= motion.max_velocity_mm_s * 1.001
+    assert len(slow_poses) > len(poses)
+    off = config_from_dict({"motion": {"transit": {"enabled": False}}})
+    _, off_poses = drive(MoveTo(target, off, transit_floor_z_mm=0.0), AT_100)
+    assert derivatives(off_poses)[0].max() <= motion.max_velocity_mm_s * 1.001
+
+
+def test_the_transit_floor_is_the_highest_plate_and_its_clearance() -> None:
+    insertion = CONFIG.insertion
+    floor = transit_floor_z_mm([70.0, 72.5, 71.0], insertion)
+    assert floor == pytest.approx(72.5 + insertion.plate_clearance_mm)
+    with pytest.raises(InputError, match="finite plate heights"):
+        transit_floor_z_mm([], insertion)
+    with pytest.raises(InputError, match="finite plate heights"):
+        transit_floor_z_mm([70.0, math.nan], insertion)
+    with pytest.raises(InputError, match="transit_floor_z_mm"):
+        MoveTo(AT_100.pose, CONFIG, transit_floor_z_mm=math.inf)
 
 
 def test_move_to_fails_when_the_measured_pose_does_not_follow() -> None:

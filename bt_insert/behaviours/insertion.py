@@ -13,6 +13,7 @@ walls (:mod:`bt_insert.motion.depth` holds the one definition of both depths).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -44,11 +45,13 @@ from bt_insert.motion.primitives import (
     SeatPush,
     SpiralSearch,
     Wiggle,
+    transit_floor_z_mm,
 )
 from bt_insert.motion.primitives import Reseat as ReseatPrimitive
 from bt_insert.motion.primitives import Retract as RetractPrimitive
 from bt_insert.motion.spiral import ArchimedeanSpiral
 from bt_insert.perception.in_hand import corrected_tool_target
+from bt_insert.perception.localisation import HoleCandidate
 from bt_insert.perception.touch import plate_height_from_neighbour, touch_point
 from bt_insert.records import AttemptRecord
 
@@ -136,6 +139,10 @@ class Retract(MotionBehaviour):
         return RetractPrimitive(target_z, config, absolute=True)
 
 
+def _transit_floor(candidates: Sequence[HoleCandidate], insertion: InsertionConfig) -> float:
+    return transit_floor_z_mm((float(c.centroid_world[2]) for c in candidates), insertion)
+
+
 def _ranked_candidate_index(board: blackboard.SchemaClient, hole_rank: int) -> int:
     ranking = board.hole_ranking
     if hole_rank >= len(ranking):
@@ -177,7 +184,11 @@ class MoveBeside(MotionBehaviour):
         z = float(candidates[index].centroid_world[2]) + insertion.plate_clearance_mm
         yaw = tool_yaw(self.context.cell.robot.read_pose())
         self.feedback_message = f"beside hole {index} at ({point[0]:.1f}, {point[1]:.1f}) mm"
-        return MoveTo(tool_down_pose(*point, z, yaw), self.context.config)
+        return MoveTo(
+            tool_down_pose(*point, z, yaw),
+            self.context.config,
+            transit_floor_z_mm=_transit_floor(candidates, insertion),
+        )
 
 
 class TouchPlate(MotionBehaviour):
@@ -414,7 +425,9 @@ class Approach(AttemptStep):
             + ("corrected for the peg in hand" if target.corrected else "no in-hand estimate")
             + ("" if target.touched else ", above perception's plate height")
         )
-        return MoveTo(pose, self.context.config)
+        config = self.context.config
+        floor = _transit_floor(self.board.candidates, config.insertion)
+        return MoveTo(pose, config, transit_floor_z_mm=floor)
 
     def on_failure(self, reason: str) -> None:
         """Ends the attempt, if this approach began one."""

@@ -17,7 +17,7 @@ from bt_insert.config import Config
 from bt_insert.errors import DeviceError, InputError
 from bt_insert.geometry import FloatArray, compose, invert
 from bt_insert.motion.control_loop import MotionHandle
-from bt_insert.motion.primitives import MoveTo, Primitive
+from bt_insert.motion.primitives import MoveTo, Primitive, transit_floor_z_mm
 from bt_insert.perception.in_hand import estimate_in_hand_pose
 from bt_insert.perception.localisation import HoleCandidate, detect_holes
 from bt_insert.perception.view_capture import (
@@ -163,8 +163,12 @@ class CaptureViews(MotionBehaviour):
         super().initialise()
 
     def make_primitive(self) -> Primitive:
-        """A MoveTo to the next view pose."""
-        return MoveTo(self._steps[0].pose, self.context.config)
+        """A MoveTo to the next view pose, at transit speed while it stays clear of the plate."""
+        config = self.context.config
+        floor = transit_floor_z_mm(
+            (float(c.centroid_world[2]) for c in self.board.candidates), config.insertion
+        )
+        return MoveTo(self._steps[0].pose, config, transit_floor_z_mm=floor)
 
     def update(self) -> Status:
         """Moves, captures, crops; repeats until every view is taken."""

@@ -15,6 +15,7 @@ from __future__ import annotations
 import enum
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +23,7 @@ import ruckig
 from numpy.typing import ArrayLike
 
 from bt_insert.cell import Wrench
-from bt_insert.config import Config
+from bt_insert.config import Config, InsertionConfig, MotionConfig, TransitConfig
 from bt_insert.errors import InputError
 from bt_insert.geometry import FloatArray, check_transform, rotation_vector
 from bt_insert.motion.admittance import AdmittanceLaw, admittance_speed
@@ -210,6 +211,17 @@ class Primitive(ABC):
         """
         return start.position.reshape(1, 3).copy()
 
+    def trajectory_limits(self, start: MotionState) -> MotionConfig | TransitConfig:
+        """The limits the trajectory generator plans with: ``motion``'s.
+
+        Args:
+            start: Commanded state at the start.
+
+        Returns:
+            The limits.
+        """
+        return self.config.motion
+
     def begin(self, start: MotionState, cycle_time: float, now: float) -> None:
         """Takes over from the commanded state.
 
@@ -224,7 +236,7 @@ class Primitive(ABC):
         """
         if self._generator is not None:
             raise RuntimeError(f"{self.name}: already started; primitives are single use")
-        self._generator = CartesianGenerator(cycle_time, self.config.motion)
+        self._generator = CartesianGenerator(cycle_time, self.trajectory_limits(start))
         self._generator.reset(start)
         self._start_time = now
         self._on_begin(start, now)
@@ -287,6 +299,29 @@ class Primitive(ABC):
         """Advances the generator by one cycle and sets the status when done."""
 
 
+def transit_floor_z_mm(plate_heights_mm: Iterable[float], insertion: InsertionConfig) -> float:
+    """World z above which a position-controlled move meets no plate it was told of.
+
+    Perception's plate heights are off by up to ``insertion.plate_clearance_mm`` (its
+    ``clearance_sigmas`` times ``plate_height_sigma_mm``); above the highest of them by that
+    much, a move may run at transit speed.
+
+    Args:
+        plate_heights_mm: World z of the plate at every hole perceived (or touched).
+        insertion: The insertion section.
+
+    Returns:
+        The floor's world z, mm.
+
+    Raises:
+        InputError: If there is no height, or one is not finite.
+    """
+    heights = [float(h) for h in plate_heights_mm]
+    if not heights or not all(math.isfinite(h) for h in heights):
+        raise InputError(f"a transit floor needs finite plate heights, got {heights}")
+    return max(heights) + insertion.plate_clearance_mm
+
+
 class MoveTo(Primitive):
     """Jerk-limited straight move to a full pose (ruckig position interface, phase-synchronised).
 
@@ -300,17 +335,29 @@ class MoveTo(Primitive):
         target: ``T_world_tool`` to reach.
         config: Full configuration.
         name: Name shown in handles.
+        transit_floor_z_mm: World z above which no surface can be met (see
+            :func:`transit_floor_z_mm`): a move whose start and target both lie above it
+            runs at ``motion.transit``'s limits. None keeps ``motion``'s.
 
     Raises:
-        InputError: If ``target`` is not a rigid 4x4 transform.
+        InputError: If ``target`` is not a rigid 4x4 transform or the floor is not finite.
     """
 
-    def __init__(self, target: ArrayLike, config: Config, name: str = "MoveTo") -> None:
+    def __init__(
+        self,
+        target: ArrayLike,
+        config: Config,
+        name: str = "MoveTo",
+        transit_floor_z_mm: float | None = None,
+    ) -> None:
         super().__init__(config, name)
         try:
             self._target = check_transform(target, f"{name} target")
         except ValueError as error:
             raise InputError(str(error)) from None
+        if transit_floor_z_mm is not None and not math.isfinite(transit_floor_z_mm):
+            raise InputError(f"{name}: transit_floor_z_mm must be finite, got {transit_floor_z_mm}")
+        self._transit_floor = transit_floor_z_mm
         self._goal = self._target
         self._goal_coordinates = np.zeros(6)
         self._trajectory_end: float | None = None
@@ -325,6 +372,24 @@ class MoveTo(Primitive):
             ``T_world_tool``.
         """
         return self._target
+
+    def trajectory_limits(self, start: MotionState) -> MotionConfig | TransitConfig:
+        """``motion.transit``'s limits when the whole straight path lies above the floor.
+
+        The path runs straight from the start to the target and brakes to rest there, so
+        its lowest point is the lower of the two.
+
+        Args:
+            start: Commanded state at the start.
+
+        Returns:
+            The limits.
+        """
+        motion = self.config.motion
+        if self._transit_floor is None or not motion.transit.enabled:
+            return motion
+        lowest = min(float(start.position[_Z]), float(self.target_pose(start)[2, 3]))
+        return motion.transit if lowest >= self._transit_floor else motion
 
     def workspace_points(self, start: MotionState) -> FloatArray:
         """The target position (the straight line between two points of a box stays inside).

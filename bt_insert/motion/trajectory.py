@@ -21,7 +21,7 @@ import numpy as np
 import ruckig
 from numpy.typing import ArrayLike
 
-from bt_insert.config import MotionConfig
+from bt_insert.config import MotionConfig, TransitConfig
 from bt_insert.errors import BtInsertError
 from bt_insert.geometry import (
     FloatArray,
@@ -133,10 +133,11 @@ class CartesianGenerator:
 
     Args:
         cycle_time: Control cycle in seconds.
-        motion: Limits (velocity, acceleration, jerk; linear and angular).
+        motion: Limits (velocity, acceleration, jerk; linear and angular): ``motion``'s,
+            or ``motion.transit``'s for a move clear of every surface.
     """
 
-    def __init__(self, cycle_time: float, motion: MotionConfig) -> None:
+    def __init__(self, cycle_time: float, motion: MotionConfig | TransitConfig) -> None:
         self._cycle_time = float(cycle_time)
         self._motion = motion
         self._otg = ruckig.Ruckig(6, self._cycle_time)
