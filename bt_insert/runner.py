@@ -449,6 +449,7 @@ def run_tree(
     out_dir: Path,
     *,
     render_every: int = 0,
+    render_visited_only: bool = False,
     on_tick: Callable[[int], None] | None = None,
     observers: Sequence[RunObserver] = (),
 ) -> EpisodeResult:
@@ -467,6 +468,8 @@ def run_tree(
         out_dir: Folder for ``ticks.jsonl``, ``tree.*``, ``overview.png``, ``views/`` and
             ``summary.json``; locked for the run.
         render_every: Also render a snapshot every this many ticks (0: final only).
+        render_visited_only: Draw only the visited branches in ``tree.dot/.svg/.png`` and
+            the periodic renders (see :func:`bt_insert.status.render.dot_graph`).
         on_tick: Called after every tick with the tick count (tests inject faults here).
         observers: Hooks told of the start, every tick and the end (see
             :class:`RunObserver`).
@@ -484,7 +487,15 @@ def run_tree(
         _close_services(context)
         raise
     try:
-        return _run_claimed(root, context, folder, render_every, on_tick, observers, StopRequests())
+        return _run_claimed(
+            root,
+            context,
+            folder,
+            (render_every, render_visited_only),
+            on_tick,
+            observers,
+            StopRequests(),
+        )
     finally:
         lock.release()
 
@@ -493,12 +504,13 @@ def _run_claimed(
     root: py_trees.behaviour.Behaviour,
     context: Context,
     out_dir: Path,
-    render_every: int,
+    renders: tuple[int, bool],
     on_tick: Callable[[int], None] | None,
     observers: Sequence[RunObserver],
     stops: StopRequests,
 ) -> EpisodeResult:
     config, cell, loop = context.config, context.cell, context.loop
+    render_every, visited_only = renders
     tree = py_trees.trees.BehaviourTree(root)
     keys = [spec.path for spec in blackboard.KEYS.values()]
     try:
@@ -538,7 +550,7 @@ def _run_claimed(
                 _notify(observers, "ticked", episode)
                 if render_every and tree.count % render_every == 0:
                     render_every = _render_periodic(
-                        log, out_dir, tree.count, render_every, warnings
+                        log, out_dir, tree.count, (render_every, visited_only), warnings
                     )
                 if root.status in (Status.SUCCESS, Status.FAILURE):
                     break
@@ -558,6 +570,7 @@ def _run_claimed(
                 log,
                 timer,
                 out_dir,
+                visited_only,
                 files,
                 warnings,
                 wall0,
@@ -579,6 +592,7 @@ def _finish(
     log: TickLog,
     timer: PhaseTimer,
     out_dir: Path,
+    visited_only: bool,
     files: dict[str, Path],
     warnings: list[str],
     wall0: float,
@@ -608,7 +622,8 @@ def _finish(
     except Exception as problem:
         warnings.append(f"tick log not closed: {_describe(problem)}")
     try:
-        for role, path in render_snapshot(final, out_dir, stem="tree").items():
+        rendered = render_snapshot(final, out_dir, stem="tree", visited_only=visited_only)
+        for role, path in rendered.items():
             files[f"tree_{role}"] = path
     except Exception as problem:
         warnings.append(f"final render: {_describe(problem)}")
@@ -677,13 +692,19 @@ def _finish(
 
 
 def _render_periodic(
-    log: TickLog, out_dir: Path, tick: int, period: int, warnings: list[str]
+    log: TickLog, out_dir: Path, tick: int, renders: tuple[int, bool], warnings: list[str]
 ) -> int:
     """Renders the last logged snapshot; returns the period, 0 once rendering failed."""
+    period, visited_only = renders
     if log.last is None:
         return period
     try:
-        render_snapshot(log.last, sub_dir(out_dir, "snapshots"), stem=f"tick_{tick:06d}")
+        render_snapshot(
+            log.last,
+            sub_dir(out_dir, "snapshots"),
+            stem=f"tick_{tick:06d}",
+            visited_only=visited_only,
+        )
     except InputError as problem:
         warnings.append(f"snapshot renders stopped at tick {tick}: {problem}")
         return 0
@@ -697,6 +718,7 @@ def run_episode(
     *,
     tree: str | Callable[[Config], py_trees.behaviour.Behaviour] = "insertion",
     render_every: int = 0,
+    render_visited_only: bool = False,
     on_tick: Callable[[int], None] | None = None,
     observers: Sequence[RunObserver] = (),
 ) -> EpisodeResult:
@@ -714,6 +736,7 @@ def run_episode(
         tree: ``insertion``, ``perception`` (dry run), or a tree factory
             (``create_root(config)``), called before the cell is built.
         render_every: Snapshot render period in ticks (0: final only).
+        render_visited_only: Draw only the visited branches, see :func:`run_tree`.
         on_tick: Per-tick hook, see :func:`run_tree`.
         observers: Episode hooks, see :func:`run_tree`.
 
@@ -748,7 +771,8 @@ def run_episode(
             except BaseException as error:
                 _write_failed_start(folder, error)
                 raise
-            return _run_claimed(root, context, folder, render_every, on_tick, observers, stops)
+            renders = (render_every, render_visited_only)
+            return _run_claimed(root, context, folder, renders, on_tick, observers, stops)
         finally:
             lock.release()
 

@@ -3,21 +3,26 @@
 from __future__ import annotations
 
 import copy
+import importlib
 import itertools
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import py_trees
+import pydot
 import pytest
 from episodes import FirstTimeRun
 
+from bt_insert.cli import main
 from bt_insert.errors import InputError
 from bt_insert.status import (
     STATUS_COLOURS,
     TYPE_COLOURS,
     TickLog,
     apply_delta,
+    collapse_tree,
     dot_graph,
     encode_delta,
     iter_log,
@@ -188,6 +193,140 @@ def test_render_fills_by_status_and_outlines_by_type(tmp_path: Path) -> None:
     assert "Counting Step [\u2715]" in text and "First Step [\u2713]" in text
     assert "\x1b[" not in text
     assert files["png"].read_bytes().startswith(b"\x89PNG")
+
+
+FOLDING_TREE = """
+import py_trees
+from py_trees.behaviours import Success, TickCounter
+from py_trees.common import Status
+from py_trees.composites import Sequence
+
+
+def create_root(config=None):
+    # Prepare finishes on the first tick; Work runs for WORK_TICKS; then Finish.
+    return Sequence("Root", memory=True, children=[
+        Sequence("Prepare", memory=True, children=[Success("Clean"), Success("Align")]),
+        Sequence("Work", memory=True, children=[
+            TickCounter(name="Wait", duration=WORK_TICKS, completion_status=Status.SUCCESS)
+        ]),
+        Sequence("Finish", memory=True, children=[Success("Release")]),
+    ])
+"""
+"""A tree module (also run as a user's ``--tree``) with finished, running and unstarted
+subtrees."""
+
+
+def _folding_module(folder: Path, work_ticks: int) -> str:
+    (folder / "folding_tree.py").write_text(FOLDING_TREE.replace("WORK_TICKS", str(work_ticks)))
+    return "folding_tree"
+
+
+def _dot_nodes(graph: pydot.Dot) -> dict[str, dict[str, str]]:
+    """The nodes of a dot graph (by unquoted name) with their attributes, not the defaults."""
+    return {
+        node.get_name().strip('"'): node.get_attributes()
+        for node in graph.get_nodes()
+        if node.get_name() not in ("node", "edge")
+    }
+
+
+def _dot_edges(graph: pydot.Dot) -> set[tuple[str, str]]:
+    return {(e.get_source().strip('"'), e.get_destination().strip('"')) for e in graph.get_edges()}
+
+
+def test_visited_only_draws_the_visited_branches_and_collapses_the_rest(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])
+    module = importlib.import_module(_folding_module(tmp_path, work_ticks=10))
+    tree = py_trees.trees.BehaviourTree(module.create_root())
+    log = TickLog(tmp_path / "ticks.jsonl", lambda: 0.0, [])
+    log.attach(tree)
+    tree.tick()
+    tree.tick()  # Prepare finished on tick 1, Work runs, Finish has not started
+    log.close()
+    snap = log.last
+    assert snap is not None and snap["tick"] == 2
+    ids = {node.name: str(node.id) for node in tree.root.iterate()}
+    names = {node_id: name for name, node_id in ids.items()}
+    view = collapse_tree(snap)
+    assert [names[i] for i in view.shown] == ["Root", "Prepare", "Work", "Wait", "Finish"]
+    assert view.collapsed == {ids["Prepare"]: 2, ids["Finish"]: 1}
+    # A reader's choice overrides the rule, both ways.
+    opened = collapse_tree(snap, {ids["Prepare"]: True, ids["Work"]: False})
+    assert [names[i] for i in opened.shown] == [
+        "Root",
+        "Prepare",
+        "Clean",
+        "Align",
+        "Work",
+        "Finish",
+    ]
+    assert opened.collapsed == {ids["Work"]: 1, ids["Finish"]: 1}
+
+    graph = dot_graph(snap, visited_only=True)
+    nodes = _dot_nodes(graph)
+    assert set(nodes) == set(view.shown)
+    assert _dot_edges(graph) == {
+        (ids["Root"], ids["Prepare"]),
+        (ids["Root"], ids["Work"]),
+        (ids["Work"], ids["Wait"]),
+        (ids["Root"], ids["Finish"]),
+    }
+    prepare, finish = nodes[ids["Prepare"]], nodes[ids["Finish"]]
+    assert prepare["peripheries"] == finish["peripheries"] == "2"
+    assert prepare["fillcolor"] == STATUS_COLOURS["SUCCESS"]
+    assert "+2 collapsed, SUCCESS" in prepare["label"]
+    assert finish["fillcolor"] == STATUS_COLOURS["INVALID"]
+    assert "+1 collapsed, INVALID" in finish["label"]
+    assert {nodes[ids[n]]["peripheries"] for n in ("Root", "Work", "Wait")} == {"1"}
+    # The full render still draws every behaviour; the text tree stays whole either way.
+    assert set(_dot_nodes(dot_graph(snap))) == set(ids.values())
+    files = render_snapshot(snap, tmp_path / "r", visited_only=True)
+    assert files["dot"].read_text() == graph.to_string()
+    assert files["png"].read_bytes().startswith(b"\x89PNG")
+    assert all(name in files["txt"].read_text() for name in ids)
+
+
+def test_run_and_render_draw_only_the_visited_branches_when_asked(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(sys, "path", list(sys.path))
+    monkeypatch.chdir(tmp_path)
+    module = _folding_module(tmp_path, work_ticks=2)
+    out = tmp_path / "out"
+    args = ["run", "--quiet", "--tree", f"{module}:create_root", "--out", str(out)]
+    code = main([*args, "--visited-only", "--render", "every", "1"])
+    assert code == 1, capsys.readouterr()  # ran, not inserted
+    snaps = read_log(out / "ticks.jsonl")
+    final = snaps[-1]
+    names = {node_id: node["name"] for node_id, node in final["behaviours"].items()}
+    # tree.dot is the collapsed render of the last tick: Work ran to its end, then Finish,
+    # so Prepare alone is collapsed.
+    graph = dot_graph(final, visited_only=True)
+    assert (out / "tree.dot").read_text() == graph.to_string()
+    nodes = _dot_nodes(graph)
+    assert sorted(names[i] for i in nodes) == [
+        "Finish",
+        "Prepare",
+        "Release",
+        "Root",
+        "Wait",
+        "Work",
+    ]
+    assert [names[i] for i, attrs in nodes.items() if attrs["peripheries"] == "2"] == ["Prepare"]
+    assert all(name in (out / "tree.txt").read_text() for name in names.values())
+    # So is each periodic render of its tick.
+    periodic = (out / "snapshots" / "tick_000001.dot").read_text()
+    assert periodic == dot_graph(select_tick(snaps, 1), visited_only=True).to_string()
+    # bt-insert render replays any tick the same way; without the option it draws all.
+    log = str(out / "ticks.jsonl")
+    assert main(["render", log, "--tick", "1", "--visited-only", "--out", str(tmp_path / "r")]) == 0
+    first = tmp_path / "r" / f"tick_{snaps[0]['tick']}.dot"
+    assert first.read_text() == dot_graph(snaps[0], visited_only=True).to_string()
+    assert main(["render", log, "--out", str(tmp_path / "all")]) == 0
+    full = (tmp_path / "all" / f"tick_{final['tick']}.dot").read_text()
+    assert full == dot_graph(final).to_string() and full != graph.to_string()
 
 
 def test_replay_a_tick_from_the_log(tmp_path: Path) -> None:

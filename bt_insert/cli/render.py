@@ -12,7 +12,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     """``bt-insert render LOG``: redraw one tick of a JSONL log."""
     from bt_insert.status import render_log
 
-    files = render_log(Path(args.log), args.tick, Path(args.out))
+    files = render_log(Path(args.log), args.tick, Path(args.out), visited_only=args.visited_only)
     for role, path in files.items():
         print(f"{role}: {path}")
     return 0
@@ -33,6 +33,7 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         [
             "bt-insert render out/ticks.jsonl",
             "bt-insert render out/ticks.jsonl --tick 120 --out frames",
+            "bt-insert render out/ticks.jsonl --visited-only",
         ],
     )
     render.add_argument("log", help="the run's ticks.jsonl")
@@ -43,4 +44,10 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         help="tick to draw: the state in force then (default: last)",
     )
     render.add_argument("--out", default="render", help="output folder (default: render)")
+    render.add_argument(
+        "--visited-only",
+        action="store_true",
+        help="draw only the branches visited on that tick: every other subtree is one node "
+        "in its status, double outlined, with the number of behaviours it hides",
+    )
     render.set_defaults(handler=cmd_render)

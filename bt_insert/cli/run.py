@@ -130,6 +130,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             build_cell,
             tree=tree,
             render_every=period,
+            render_visited_only=args.visited_only,
             observers=observers,
         )
     finally:
@@ -255,6 +256,12 @@ def add_commands(commands: argparse._SubParsersAction[argparse.ArgumentParser]) 
         default=["final"],
         metavar="final|every N",
         help="render the final tree only (default) or also every N ticks into snapshots/",
+    )
+    run.add_argument(
+        "--visited-only",
+        action="store_true",
+        help="draw only the visited branches in tree.dot/.svg/.png and snapshots/: every "
+        "other subtree is one node in its status (tree.txt stays whole)",
     )
     run.add_argument(
         "--live",

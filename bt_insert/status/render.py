@@ -4,14 +4,16 @@ Renders are drawn from a snapshot (:mod:`bt_insert.status.snapshot`), so the fin
 any tick of a log replay through the same code (``bt-insert render LOG --tick K``). Each
 node is filled with its status colour and outlined in its py_trees_js type colour; the
 tree is laid out left to right so that the many leaves stack vertically and the picture
-stays readable at page width.
+stays readable at page width. With ``visited_only`` only the visited branches are drawn
+(:mod:`bt_insert.status.collapse`): each other subtree is its root alone, in its status,
+with a double outline and the number of behaviours it hides.
 """
 
 from __future__ import annotations
 
 import shutil
 import subprocess
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +21,7 @@ import pydot
 
 from bt_insert.errors import InputError
 from bt_insert.output_dir import prepare_dir, write_bytes, write_text
+from bt_insert.status.collapse import collapse_tree
 from bt_insert.status.snapshot import STATUS_COLOURS, STATUS_SYMBOLS, TYPE_COLOURS
 from bt_insert.status.ticklog import read_log, select_tick
 
@@ -32,7 +35,7 @@ def _node_data(node: Mapping[str, Any]) -> Mapping[str, str]:
     return data
 
 
-def _dot_label(node: Mapping[str, Any]) -> str:
+def _dot_label(node: Mapping[str, Any], hidden: int | None = None) -> str:
     kind = _node_data(node).get("Type", "Behaviour")
     label = node["name"]
     if kind != "Behaviour":
@@ -40,6 +43,8 @@ def _dot_label(node: Mapping[str, Any]) -> str:
     feedback = _node_data(node).get("Feedback") or ""
     if feedback:
         label += "\n" + (feedback if len(feedback) <= 60 else feedback[:57] + "...")
+    if hidden is not None:
+        label += f"\n+{hidden} collapsed, {node['status']}"
     return label
 
 
@@ -58,11 +63,13 @@ _SHAPES = {
 }
 
 
-def dot_graph(snap: Mapping[str, Any]) -> pydot.Dot:
+def dot_graph(snap: Mapping[str, Any], *, visited_only: bool = False) -> pydot.Dot:
     """Builds a status-coloured graphviz graph from a snapshot.
 
     Args:
         snap: A snapshot from :func:`bt_insert.status.snapshot.snapshot` or a log.
+        visited_only: Draw only the visited branches; every other subtree is one node
+            (its root, double outlined, labelled with the number of behaviours it hides).
 
     Returns:
         The pydot graph: fill by status, outline by behaviour type, laid out left to right.
@@ -75,21 +82,29 @@ def dot_graph(snap: Mapping[str, Any]) -> pydot.Dot:
     )
     graph.set_edge_defaults(arrowsize="0.6")
     behaviours = snap["behaviours"]
-    for node_id, node in behaviours.items():
+    shown: Sequence[str] = list(behaviours)
+    collapsed: Mapping[str, int] = {}
+    if visited_only:
+        view = collapse_tree(snap)
+        shown, collapsed = view.shown, view.collapsed
+    for node_id in shown:
+        node = behaviours[node_id]
         kind = _node_data(node).get("Type", "Behaviour").split(" ")[0]
         graph.add_node(
             pydot.Node(
                 _quoted(node_id),
-                label=_quoted(_dot_label(node)),
+                label=_quoted(_dot_label(node, collapsed.get(node_id))),
                 shape=_SHAPES.get(kind, "box"),
                 fillcolor=STATUS_COLOURS[node["status"]],
                 color=TYPE_COLOURS.get(kind, TYPE_COLOURS["Behaviour"]),
                 tooltip=_quoted(node["status"]),
+                peripheries="2" if node_id in collapsed else "1",
             )
         )
-    for node_id, node in behaviours.items():
-        for child in node["children"]:
-            graph.add_edge(pydot.Edge(_quoted(node_id), _quoted(child)))
+    for node_id in shown:
+        if node_id not in collapsed:
+            for child in behaviours[node_id]["children"]:
+                graph.add_edge(pydot.Edge(_quoted(node_id), _quoted(child)))
     return graph
 
 
@@ -125,13 +140,17 @@ def text_tree(snap: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def render_snapshot(snap: Mapping[str, Any], out_dir: Path, stem: str = "tree") -> dict[str, Path]:
+def render_snapshot(
+    snap: Mapping[str, Any], out_dir: Path, stem: str = "tree", *, visited_only: bool = False
+) -> dict[str, Path]:
     """Writes ``stem.dot``, ``stem.svg``, ``stem.png`` and ``stem.txt``.
 
     Args:
         snap: A snapshot.
         out_dir: Folder to write into (created).
         stem: File name without extension.
+        visited_only: Draw only the visited branches in the dot, svg and png (see
+            :func:`dot_graph`); the text tree stays whole.
 
     Returns:
         Format to written path.
@@ -142,7 +161,7 @@ def render_snapshot(snap: Mapping[str, Any], out_dir: Path, stem: str = "tree") 
             :data:`DOT_TIMEOUT_S`; the .dot and .txt files are written before.
     """
     out_dir = prepare_dir(out_dir)
-    source = dot_graph(snap).to_string()
+    source = dot_graph(snap, visited_only=visited_only).to_string()
     paths = {
         "dot": write_text(out_dir / f"{stem}.dot", source),
         "txt": write_text(out_dir / f"{stem}.txt", text_tree(snap)),
@@ -172,16 +191,19 @@ def render_snapshot(snap: Mapping[str, Any], out_dir: Path, stem: str = "tree") 
     return paths
 
 
-def render_log(log: Path, tick: int | None, out_dir: Path) -> dict[str, Path]:
+def render_log(
+    log: Path, tick: int | None, out_dir: Path, *, visited_only: bool = False
+) -> dict[str, Path]:
     """Redraws one tick of a JSONL log.
 
     Args:
         log: The ``ticks.jsonl`` file.
         tick: Tick to draw; None for the last line.
         out_dir: Folder for the files.
+        visited_only: Draw only the visited branches (see :func:`dot_graph`).
 
     Returns:
         Format to written path (stem ``tick_K``).
     """
     snap = select_tick(read_log(log), tick)
-    return render_snapshot(snap, out_dir, stem=f"tick_{snap['tick']}")
+    return render_snapshot(snap, out_dir, stem=f"tick_{snap['tick']}", visited_only=visited_only)
