@@ -32,12 +32,38 @@ NODE_STATES = """
   return {
     id: el.querySelector('.html-tooltip .id').textContent.replace('#', ''),
     name: el.querySelector('.html-name').textContent,
+    detail: el.querySelector('.html-detail').textContent,
     status: (tip.match(/Status: <\\/b>(\\w+)/) || [])[1],
     visible: el.style.visibility !== 'hidden',
   };
 })
 """
-"""What py_trees_js draws: every behaviour's name and the status in its tooltip."""
+"""What py_trees_js draws: every behaviour's name, details line and the status in its
+tooltip."""
+
+LABEL_BOXES = """
+() => {
+  const canvas = document.getElementById('bt-canvas-box').getBoundingClientRect();
+  return Array.from(document.querySelectorAll('.html-element')).map((el) => {
+    const name = el.querySelector('.html-name');
+    const range = document.createRange();
+    range.selectNodeContents(name);
+    const text = range.getBoundingClientRect(), span = name.getBoundingClientRect();
+    const left = Math.max(text.left, span.left), right = Math.min(text.right, span.right);
+    return {
+      id: el.querySelector('.html-tooltip .id').textContent.replace('#', ''),
+      name: name.textContent,
+      left: left, right: right, top: text.top, bottom: text.bottom,
+      font_px: parseFloat(getComputedStyle(name).fontSize),
+      in_view: left >= canvas.left && right <= canvas.right &&
+        text.top >= canvas.top && text.bottom <= canvas.bottom,
+    };
+  });
+}
+"""
+"""Where each behaviour's name is drawn on the screen: the box of its text (the font's
+ascent to descent, clipped to the label), its font size, and whether it is wholly inside
+the canvas."""
 
 
 @pytest.fixture(scope="session")

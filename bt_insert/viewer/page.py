@@ -92,6 +92,8 @@ def render_page(
   <span id="bt-status"></span>
   <span id="bt-phase"></span>
   <span id="bt-live"></span>
+  <button id="bt-default-view" type="button"
+    title="close again what was opened, back to the running branch">default view</button>
 </div>
 <div id="bt-canvas-box"><div id="canvas"></div></div>
 <div id="bt-side">
