@@ -128,14 +128,15 @@ def test_move_to_reaches_a_tilted_pose_inside_the_limits() -> None:
 def test_a_move_clear_of_the_floor_runs_at_transit_limits_and_one_below_at_motions() -> None:
     motion = CONFIG.motion
     target = tool_down_pose(250.0, 0.0, 300.0, 0.4)
-    fast = MoveTo(target, CONFIG, transit_floor_z_mm=100.0)
+    fast = MoveTo(target, CONFIG, transit_floor_z_mm=100.0 - 24.6)
     _, poses = drive(fast, AT_100)
     assert fast.status is PrimitiveStatus.SUCCEEDED, fast.reason
     speed, acceleration, _ = derivatives(poses)
     assert motion.max_velocity_mm_s < speed.max() <= motion.transit.max_velocity_mm_s * 1.001
     assert acceleration.max() <= motion.transit.max_acceleration_mm_s2 * 1.001
-    # The start lies below the floor: the path does too, so the motion limits hold.
-    slow = MoveTo(target, CONFIG, transit_floor_z_mm=100.5)
+    # The start lies less than the transit's braking distance above the floor (24.5 mm
+    # at 350 mm/s and 2,500 mm/s^2): the motion limits hold.
+    slow = MoveTo(target, CONFIG, transit_floor_z_mm=100.0 - 24.0)
     _, slow_poses = drive(slow, AT_100)
     assert derivatives(slow_poses)[0].max() <= motion.max_velocity_mm_s * 1.001
     assert len(slow_poses) > len(poses)

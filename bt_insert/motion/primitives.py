@@ -374,10 +374,12 @@ class MoveTo(Primitive):
         return self._target
 
     def trajectory_limits(self, start: MotionState) -> MotionConfig | TransitConfig:
-        """``motion.transit``'s limits when the whole straight path lies above the floor.
+        """``motion.transit``'s limits when the whole straight path lies high above the floor.
 
         The path runs straight from the start to the target and brakes to rest there, so
-        its lowest point is the lower of the two.
+        its lowest point is the lower of the two. It must clear the floor by the distance
+        a transit move needs to brake to rest: a plate that is higher than perception's
+        clearance allows (a fault) is then still met at ``motion``'s speeds at most.
 
         Args:
             start: Commanded state at the start.
@@ -388,8 +390,10 @@ class MoveTo(Primitive):
         motion = self.config.motion
         if self._transit_floor is None or not motion.transit.enabled:
             return motion
+        transit = motion.transit
+        braking = transit.max_velocity_mm_s**2 / (2.0 * transit.max_acceleration_mm_s2)
         lowest = min(float(start.position[_Z]), float(self.target_pose(start)[2, 3]))
-        return motion.transit if lowest >= self._transit_floor else motion
+        return transit if lowest >= self._transit_floor + braking else motion
 
     def workspace_points(self, start: MotionState) -> FloatArray:
         """The target position (the straight line between two points of a box stays inside).
