@@ -770,12 +770,12 @@ class TransitConfig(Section):
 
     enabled: bool = Field(True, description="Use these limits for moves clear of the plate")
     max_velocity_mm_s: float = Field(
-        350.0,
+        200.0,
         ge=0.1,
         le=5000,
         description=(
-            "Top speed of a transit move: below 1.5 mm per 3.5 ms cycle, the MELFA"
-            " real-time link's default cell.robot.max_step_mm"
+            "Top speed of a transit move: 1.42 mm per 7.1 ms cycle of a Q-type controller,"
+            " within the MELFA real-time link's default cell.robot.max_step_mm (1.5 mm)"
         ),
     )
     max_acceleration_mm_s2: float = Field(2500.0, ge=1, le=1e5)

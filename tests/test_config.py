@@ -131,11 +131,14 @@ def test_limits_too_slow_to_cross_the_workspace_are_refused(
 
 
 def test_a_transit_faster_than_the_real_time_link_allows_is_refused() -> None:
-    real = {"kind": "real", "robot": {"max_step_mm": 1.0}}
+    real = {"kind": "real", "robot": {"max_step_mm": 0.5}}
     with pytest.raises(
-        ConfigError, match=r"motion\.transit\.max_velocity_mm_s = 350 .* cell\.robot\.max_step_mm"
+        ConfigError, match=r"motion\.transit\.max_velocity_mm_s = 200 .* cell\.robot\.max_step_mm"
     ):
         config_from_dict({"cell": real})
     assert config_from_dict({"cell": {"kind": "real"}}).motion.transit.enabled
+    # The default fits the slowest controller's cycle too (Q, 7.1 ms).
+    q_type = {"kind": "real", "cycle_time_s": 0.0071, "robot": {"controller": "Q"}}
+    assert config_from_dict({"cell": q_type}).motion.transit.max_velocity_mm_s == 200
     off = {"cell": real, "motion": {"transit": {"enabled": False}}}
     assert not config_from_dict(off).motion.transit.enabled

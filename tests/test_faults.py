@@ -427,7 +427,8 @@ def test_a_stop_signal_brakes_to_rest_along_a_ramp_and_keeps_the_tree_as_it_was(
     setpoints = np.array([pose[:3, 3] for _, pose in cell.robot.trajectory])
     dt = cell.robot.cycle_time
     jerk = np.diff(setpoints, n=3, axis=0) / dt**3
-    assert np.linalg.norm(jerk, axis=1).max() <= config.motion.max_jerk_mm_s3 * 1.001
+    jerk_limit = max(config.motion.max_jerk_mm_s3, config.motion.transit.max_jerk_mm_s3)
+    assert np.linalg.norm(jerk, axis=1).max() <= jerk_limit * 1.001
     assert braked(context)
 
 

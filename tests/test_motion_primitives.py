@@ -128,21 +128,41 @@ def test_move_to_reaches_a_tilted_pose_inside_the_limits() -> None:
 def test_a_move_clear_of_the_floor_runs_at_transit_limits_and_one_below_at_motions() -> None:
     motion = CONFIG.motion
     target = tool_down_pose(250.0, 0.0, 300.0, 0.4)
-    fast = MoveTo(target, CONFIG, transit_floor_z_mm=100.0 - 24.6)
+    fast = MoveTo(target, CONFIG, transit_floor_z_mm=100.0 - 8.1)
     _, poses = drive(fast, AT_100)
     assert fast.status is PrimitiveStatus.SUCCEEDED, fast.reason
     speed, acceleration, _ = derivatives(poses)
     assert motion.max_velocity_mm_s < speed.max() <= motion.transit.max_velocity_mm_s * 1.001
     assert acceleration.max() <= motion.transit.max_acceleration_mm_s2 * 1.001
-    # The start lies less than the transit's braking distance above the floor (24.5 mm
-    # at 350 mm/s and 2,500 mm/s^2): the motion limits hold.
-    slow = MoveTo(target, CONFIG, transit_floor_z_mm=100.0 - 24.0)
+    # The start lies less than the transit's braking distance above the floor (8 mm at
+    # 200 mm/s and 2,500 mm/s^2): the motion limits hold.
+    slow = MoveTo(target, CONFIG, transit_floor_z_mm=100.0 - 7.5)
     _, slow_poses = drive(slow, AT_100)
     assert derivatives(slow_poses)[0].max() <= motion.max_velocity_mm_s * 1.001
     assert len(slow_poses) > len(poses)
     off = config_from_dict({"motion": {"transit": {"enabled": False}}})
     _, off_poses = drive(MoveTo(target, off, transit_floor_z_mm=0.0), AT_100)
     assert derivatives(off_poses)[0].max() <= motion.max_velocity_mm_s * 1.001
+
+
+def test_a_stop_brakes_a_transit_move_at_the_transits_deceleration() -> None:
+    motion = CONFIG.motion
+    moving = MotionState(
+        AT_100.pose, np.array([motion.transit.max_velocity_mm_s, 0, 0, 0, 0, 0]), np.zeros(6)
+    )
+    distances = {}
+    for enabled in (True, False):
+        config = config_from_dict({"motion": {"transit": {"enabled": enabled}}})
+        stop = Stop(config)
+        state, poses = drive(stop, moving)
+        assert stop.status is PrimitiveStatus.SUCCEEDED and state.is_at_rest()
+        distances[enabled] = float(np.linalg.norm(poses[-1, :3, 3] - AT_100.pose[:3, 3]))
+        limits = motion.transit if enabled else motion
+        assert derivatives(poses)[1][2:].max() <= limits.max_acceleration_mm_s2 * 1.001
+    assert distances[True] < 0.6 * distances[False]
+    # Slower than motion's top speed, a stop brakes as it always did.
+    slow = MotionState(AT_100.pose, np.array([100.0, 0, 0, 0, 0, 0]), np.zeros(6))
+    assert Stop(CONFIG).trajectory_limits(slow) is CONFIG.motion
 
 
 def test_the_transit_floor_is_the_highest_plate_and_its_clearance() -> None:

@@ -492,6 +492,24 @@ class Stop(Primitive):
     def __init__(self, config: Config, name: str = "Stop") -> None:
         super().__init__(config, name)
 
+    def trajectory_limits(self, start: MotionState) -> MotionConfig | TransitConfig:
+        """``motion.transit``'s limits to brake a transit move, else ``motion``'s.
+
+        A transit move's clearance above the plate counts on braking at its own
+        deceleration; ``motion``'s would stop it farther along its path.
+
+        Args:
+            start: Commanded state at the start.
+
+        Returns:
+            The limits.
+        """
+        motion = self.config.motion
+        linear = float(np.linalg.norm(start.velocity[:3]))
+        angular = float(np.linalg.norm(start.velocity[3:]))
+        fast = linear > motion.max_velocity_mm_s or angular > motion.max_angular_velocity_rad_s
+        return motion.transit if fast and motion.transit.enabled else motion
+
     def _on_begin(self, start: MotionState, now: float) -> None:
         # Sharing the limits along the current velocity keeps the braking vector inside the
         # norm limits and, with phase synchronisation, on the line of motion.
