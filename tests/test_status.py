@@ -162,6 +162,46 @@ def test_a_delta_carries_structure_changes_and_unset_keys() -> None:
     assert rebuilt == after
 
 
+def test_entries_kept_between_lines_equal_entries_built_afresh(tmp_path: Path) -> None:
+    tree = _tree()
+    first, parallel = tree.root.children
+    py_trees.blackboard.Blackboard.set(KEY, 1.0)
+    log = TickLog(tmp_path / "ticks.jsonl", lambda: float(tree.count), [KEY], keyframe_every=50)
+    pairs: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    log.subscribe(
+        lambda _line, snap: pairs.append(
+            (snap["behaviours"], snapshot(tree.root, tick=0, time_s=0.0)["behaviours"])
+        )
+    )
+    log.attach(tree)
+    tree.setup()
+    tree.tick()
+    tree.tick()
+    # Changes no tick makes: a feedback message and a name edited on a behaviour the memory
+    # sequence no longer visits, a child added, a composite's children emptied.
+    first.feedback_message = "edited between ticks"
+    tree.tick()
+    first.name = "First Step Renamed"
+    parallel.add_child(py_trees.behaviours.Running("Added"))
+    tree.tick()
+    extra = py_trees.composites.Selector("Empty", memory=False)
+    tree.root.add_child(extra)
+    tree.tick()
+    extra.feedback_message = "a composite's details change with its feedback"
+    tree.tick()
+    parallel.policy = py_trees.common.ParallelPolicy.SuccessOnOne()  # its details alone
+    log.write(tree, force=True)
+    log.close()
+    assert len(pairs) >= 5
+    for kept, afresh in pairs:
+        assert kept == afresh
+    # An unchanged behaviour keeps its entry object from one line to the next.
+    counter = next(i for i, e in pairs[-1][0].items() if e["name"] == "Counting Step")
+    assert pairs[-1][0][counter] is pairs[-2][0][counter]
+    rebuilt = read_log(tmp_path / "ticks.jsonl")
+    assert [snap["behaviours"] for snap in rebuilt] == [kept for kept, _ in pairs]
+
+
 @pytest.mark.slow
 def test_an_episode_log_rebuilds_every_tick_exactly_and_is_twenty_times_smaller(
     tmp_path: Path,

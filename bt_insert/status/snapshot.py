@@ -228,6 +228,58 @@ def behaviour_entry(behaviour: py_trees.behaviour.Behaviour) -> dict[str, Any]:
     }
 
 
+_Kept = tuple[bool, tuple[Any, ...], dict[str, Any]]
+"""Whether a behaviour is a composite, what its entry shows, and the entry."""
+
+
+class BehaviourEntries:
+    """Each behaviour's snapshot entry, built again only when something it shows changed.
+
+    A tree ticked at the control rate changes a few behaviours per tick; the others keep
+    their entry, the same dictionary as in the previous snapshot, so the tick log finds
+    them unchanged by identity instead of comparing every field. Entries are never edited
+    after they are built (every consumer of a snapshot only reads it).
+    """
+
+    def __init__(self) -> None:
+        self._kept: dict[py_trees.behaviour.Behaviour, _Kept] = {}
+
+    def entries(self, nodes: Iterable[py_trees.behaviour.Behaviour]) -> dict[str, dict[str, Any]]:
+        """The ``behaviours`` field of a snapshot of ``nodes``.
+
+        Args:
+            nodes: The tree's behaviours (``root.iterate()``).
+
+        Returns:
+            Behaviour id to :func:`behaviour_entry`, equal to one built afresh.
+        """
+        kept = self._kept
+        seen: dict[py_trees.behaviour.Behaviour, _Kept] = {}
+        entries: dict[str, dict[str, Any]] = {}
+        for node in nodes:
+            known = kept.get(node)
+            composite = (
+                isinstance(node, py_trees.composites.Composite) if known is None else known[0]
+            )
+            # What an entry shows beyond its _Static fields (children by identity: their
+            # ids are static too). A leaf's or a decorator's details are its feedback.
+            shown = (
+                node.status,
+                node.name,
+                node.feedback_message,
+                tuple(node.children),
+                details(node) if composite else None,
+            )
+            if known is None or known[1] != shown:
+                known = (composite, shown, behaviour_entry(node))
+            seen[node] = known
+            entry = known[2]
+            entries[entry["id"]] = entry
+        # Only the behaviours of this snapshot are kept: a pruned branch is let go.
+        self._kept = seen
+        return entries
+
+
 def blackboard_access(
     behaviours: Iterable[py_trees.behaviour.Behaviour],
 ) -> dict[str, dict[str, str]]:
@@ -290,6 +342,7 @@ def snapshot(
     activity: Iterable[str] = (),
     changed: bool = True,
     behaviours: Sequence[py_trees.behaviour.Behaviour] | None = None,
+    entries: BehaviourEntries | None = None,
 ) -> dict[str, Any]:
     """Captures the tree's state as a py_trees_js snapshot.
 
@@ -305,19 +358,25 @@ def snapshot(
         activity: Blackboard activity of this tick as xhtml snippets.
         changed: Whether a status or the visited path changed since the previous snapshot.
         behaviours: ``list(root.iterate())`` if the caller has it already.
+        entries: Keeps the entries of unchanged behaviours from the caller's previous
+            snapshot (the tick log's); None builds every entry.
 
     Returns:
         The snapshot dictionary (JSON-serialisable).
     """
     nodes = list(root.iterate()) if behaviours is None else behaviours
-    entries = {_static(node).id: behaviour_entry(node) for node in nodes}
+    by_id = (
+        {_static(node).id: behaviour_entry(node) for node in nodes}
+        if entries is None
+        else entries.entries(nodes)
+    )
     return {
         "timestamp": round(time.time(), 6),
         "tick": tick,
         "time_s": round(time_s, 6),
         "root": str(root.id),
         "changed": changed,
-        "behaviours": entries,
+        "behaviours": by_id,
         "visited_path": list(visited),
         "blackboard": {
             "behaviours": {

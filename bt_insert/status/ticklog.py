@@ -34,6 +34,7 @@ from bt_insert.output_dir import open_new_text
 from bt_insert.snapshot_schema import check_snapshot
 from bt_insert.status.snapshot import (
     LOGGED_ACTIVITY,
+    BehaviourEntries,
     activity_snippet,
     blackboard_access,
     snapshot,
@@ -83,6 +84,8 @@ def encode_delta(previous: dict[str, Any], current: dict[str, Any]) -> dict[str,
     replaced: dict[str, dict[str, Any]] = {}
     for node_id, entry in current["behaviours"].items():
         old = old_behaviours.get(node_id)
+        if old is entry:
+            continue  # kept from the previous snapshot (see BehaviourEntries)
         if old is None or old.keys() != entry.keys():
             replaced[node_id] = entry
             continue
@@ -222,6 +225,7 @@ class TickLog:
         self._last_keyframe_tick: int | None = None
         self._summaries: dict[str, tuple[Any, str]] = {}
         self._access_kept: tuple[tuple[Any, ...], dict[str, dict[str, str]]] | None = None
+        self._entries = BehaviourEntries()
         self.lines = 0
         self.keyframes = 0
         self.bytes_written = 0
@@ -336,13 +340,16 @@ class TickLog:
             access=self._access(nodes),
             activity=self._activity(),
             behaviours=nodes,
+            entries=self._entries,
         )
         if previous is not None:
             old_data = previous["blackboard"]["data"]
             snap["blackboard_changed"] = sorted(k for k, v in board.items() if old_data.get(k) != v)
+            old_behaviours = previous["behaviours"]
             snap["changed"] = snap["visited_path"] != previous["visited_path"] or any(
-                previous["behaviours"].get(node_id, {}).get("status") != entry["status"]
+                old is not entry and (old or {}).get("status") != entry["status"]
                 for node_id, entry in snap["behaviours"].items()
+                for old in (old_behaviours.get(node_id),)
             )
         else:
             snap["blackboard_changed"] = sorted(board)
