@@ -15,7 +15,12 @@ from bt_insert.sim import shapes
 from bt_insert.sim.contact import ContactModel
 from bt_insert.sim.heightfield import LABEL_CLUTTER, LABEL_PEG, LABEL_PLATE, LABEL_TABLE
 from bt_insert.sim.peg import RECESS_MARGIN_MM, peg_for, peg_heightfield, seated_depth_in
-from bt_insert.sim.scene_file import builtin_scene_names, load_scene, scene_from_dict
+from bt_insert.sim.scene_file import (
+    builtin_scene_names,
+    clear_scene_cache,
+    load_scene,
+    scene_from_dict,
+)
 
 
 @pytest.fixture(scope="module")
@@ -144,6 +149,37 @@ def test_placement_is_deterministic_under_a_seed() -> None:
     nominal = load_scene("nuc-backpanel", seed=11, randomize=False)
     np.testing.assert_allclose(nominal.plate.T_world_plate[:3, 3], [400.0, 0.0, 70.0])
     assert nominal.holes[0].yaw == pytest.approx(0.0)
+
+
+def test_placements_of_one_file_share_its_holes_and_pegs() -> None:
+    clear_scene_cache()
+    a = load_scene("nuc-backpanel", seed=21)
+    b = load_scene("nuc-backpanel", seed=22)
+    assert all(x.spec is y.spec for x, y in zip(a.holes, b.holes, strict=True))
+    assert all(x is y for x, y in zip(a.plugs, b.plugs, strict=True))
+    assert not np.allclose(a.plate.T_world_plate, b.plate.T_world_plate)
+    # Shared is as built afresh: outlines, features, profiles and contact samples.
+    shared = [(peg.outline_mm, peg.radius, *peg.contact_samples()) for peg in b.plugs]
+    clear_scene_cache()
+    fresh = load_scene("nuc-backpanel", seed=22)
+    assert fresh.plugs[0] is not b.plugs[0]
+    for arrays, peg in zip(shared, fresh.plugs, strict=True):
+        again = (peg.outline_mm, peg.radius, *peg.contact_samples())
+        for x, y in zip(arrays, again, strict=True):
+            np.testing.assert_array_equal(x, y)
+    for x, y in zip(b.holes, fresh.holes, strict=True):
+        np.testing.assert_array_equal(x.spec.outline_mm, y.spec.outline_mm)
+        np.testing.assert_array_equal(x.T_world_hole, y.T_world_hole)
+    # Another entry is another hole; a bad one is reported every time it is loaded.
+    data = _minimal_scene()
+    first = scene_from_dict(data, "ok.yaml").holes[1].spec
+    data["holes"][1]["clearance_mm"] = 0.3
+    assert scene_from_dict(data, "ok.yaml").holes[1].spec.clearance_mm == 0.3
+    assert scene_from_dict(_minimal_scene(), "ok.yaml").holes[1].spec is first
+    data["holes"][1]["depth_mm"] = -1.0
+    for _ in range(2):
+        with pytest.raises(InputError, match="depth_mm"):
+            scene_from_dict(data, "bad.yaml")
 
 
 # --- height field ------------------------------------------------------------------------

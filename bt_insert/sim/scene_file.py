@@ -42,9 +42,11 @@ import hashlib
 import math
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar, cast
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -71,6 +73,10 @@ _SCENES: OrderedDict[tuple[str, bytes, int, bool], Scene] = OrderedDict()
 """Scenes loaded before, by file, content digest, seed and randomisation."""
 _SCENES_KEPT = 16
 _SCENES_LOCK = threading.Lock()
+_Built = TypeVar("_Built")
+_SHAPES: OrderedDict[str, Any] = OrderedDict()
+"""Holes and pegs built before, by their validated file entries: a placement does not
+change them, so every seed of one file shares them (and what they cache)."""
 HOLE_EDGE_MARGIN_MM = 2.0
 """Least plate material between a hole and the plate edge."""
 SEATED_DEPTH_TOLERANCE_MM = 0.05
@@ -273,6 +279,7 @@ def clear_scene_cache() -> None:
     """Forgets the scenes :func:`load_scene` keeps (the next load builds them again)."""
     with _SCENES_LOCK:
         _SCENES.clear()
+        _SHAPES.clear()
 
 
 def load_scene(name_or_path: str | Path, seed: int = 0, randomize: bool = True) -> Scene:
@@ -364,6 +371,24 @@ def _polygon(shape: _ShapeFile, where: str) -> FloatArray:
     if shapes.area(poly) < 1e-6:
         raise InputError(f"{where}: polygon has zero area")
     return shapes.ensure_ccw(poly)
+
+
+def _shaped(key: str, build: Callable[[], _Built]) -> _Built:
+    """What ``build()`` returns, built once per ``key`` (a validated entry as JSON).
+
+    Checks that fail raise before anything is kept, so a bad entry is reported each time.
+    """
+    with _SCENES_LOCK:
+        known = _SHAPES.get(key)
+        if known is not None:
+            _SHAPES.move_to_end(key)
+            return cast(_Built, known)
+    built = build()
+    with _SCENES_LOCK:
+        _SHAPES[key] = built
+        while len(_SHAPES) > 8 * _SCENES_KEPT:
+            _SHAPES.popitem(last=False)
+    return built
 
 
 def _build_hole(
@@ -511,6 +536,7 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
 
     names: dict[str, int] = {}
     shapes_by_name: dict[str, tuple[HoleSpec, FloatArray]] = {}
+    shape_keys: dict[str, str] = {}
     placed: list[PlacedHole] = []
     footprints: list[list[FloatArray]] = []
     half = np.array(plate.size_mm) / 2.0 - HOLE_EDGE_MARGIN_MM
@@ -521,7 +547,9 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
                 f"{where}.name: duplicate hole name {h.name!r} (also holes.{names[h.name]})"
             )
         names[h.name] = i
-        hole, offset = _build_hole(h, spec.defaults, where)
+        hole_key = f"hole {h.model_dump_json()} {spec.defaults.model_dump_json()}"
+        hole, offset = _shaped(hole_key, partial(_build_hole, h, spec.defaults, where))
+        shape_keys[h.name] = hole_key
         shapes_by_name[h.name] = (hole, offset)
         yaw = math.radians(h.yaw_deg)
         in_plate = [shapes.rotate(c, yaw) + np.asarray(h.at) for c in hole.cavities]
@@ -547,7 +575,13 @@ def _build_scene(spec: _SceneFile, source: str, seed: int, randomize: bool) -> S
             raise InputError(f"{where}.name: duplicate peg name {p.name!r}")
         if p.name in names and p.name not in p.mates:
             raise InputError(f"{where}.name: peg {p.name!r} is named after a hole it does not mate")
-        plugs.append(_build_peg(p, shapes_by_name, where))
+        # Keyed by the holes it mates as well: it is built and checked in their frames.
+        mates = " ".join(shape_keys.get(name, "?") for name in p.mates)
+        plugs.append(
+            _shaped(
+                f"peg {p.model_dump_json()} {mates}", partial(_build_peg, p, shapes_by_name, where)
+            )
+        )
 
     clutter = []
     for i, c in enumerate(spec.clutter):
