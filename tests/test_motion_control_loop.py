@@ -15,11 +15,13 @@ from bt_insert.config import Config, config_from_dict
 from bt_insert.errors import InputError
 from bt_insert.factory import build_cell
 from bt_insert.geometry import FloatArray, make_transform, rot_x, rot_z, tool_down_pose
+from bt_insert.motion import control_loop
 from bt_insert.motion.control_loop import (
     ControlLoop,
     MotionBusyError,
     MotionHandle,
     RepeatedSamples,
+    sample_violation,
 )
 from bt_insert.motion.primitives import (
     GuardedDescend,
@@ -636,3 +638,32 @@ def test_wall_time_loop_runs_primitives_in_its_thread() -> None:
         loop.close()
     assert robot.stopped
     assert robot.commands == loop.cycles
+
+
+def test_samples_found_safe_on_floats_are_those_the_rules_find_safe(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    config = Config()
+    limits = (config.safety.max_force_n, config.safety.max_torque_nm)
+    rng = np.random.default_rng(5)
+    samples = []
+    for limit, axis in ((limits[0], 0), (limits[1], 1)):
+        for backing_off in (False, True):
+            scale = config.safety.backoff_factor if backing_off else 1.0
+            # Magnitudes a few ulps either side of the limit, in random directions.
+            for ulps in (-3, -1, 0, 1, 3, -(10**7), 10**7):
+                direction = rng.normal(size=3)
+                size = scale * limit * (1.0 + ulps * np.finfo(float).eps)
+                values = [np.zeros(3), np.zeros(3)]
+                values[axis] = size * direction / np.linalg.norm(direction)
+                samples.append((Wrench(values[0], values[1], 0.0, (), 1), backing_off))
+    odd = [np.array([math.nan, 0.0, 0.0]), np.array([math.inf, 0.0, 0.0]), np.full(3, 1e200)]
+    samples += [(Wrench(f, np.zeros(3), 0.0, (), 1), False) for f in odd]
+    samples += [(Wrench(np.zeros(3), f, 0.0, (), 1), False) for f in odd]
+    samples.append((Wrench(np.zeros(3), np.zeros(3), 0.0, ("Fz",), 1), False))
+    samples.append((Wrench(np.zeros(3, dtype=np.float32), np.zeros(3), 0.0, (), 1), False))
+    with np.errstate(over="ignore"):  # 1e200 squared
+        found = [sample_violation(w, config, backing_off) for w, backing_off in samples]
+        assert sum(reason is None for reason in found) >= 8
+        monkeypatch.setattr(control_loop, "_clearly_safe", lambda *_: False)
+        assert found == [sample_violation(w, config, backing_off) for w, backing_off in samples]

@@ -24,7 +24,6 @@ require.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import os
@@ -47,6 +46,9 @@ _LOG = logging.getLogger(__name__)
 _AXES = ("x", "y", "z")
 _TIMING_HISTORY = 200_000
 _CLOSE_TIMEOUT_S = 2.0
+_FLOAT64 = np.dtype(np.float64)
+_CLEAR_MARGIN = 1.0 - 1e-9
+"""Share of a squared limit under which a sample is safe whatever the rounding."""
 
 
 class MotionBusyError(BtInsertError, RuntimeError):
@@ -106,7 +108,7 @@ class MotionHandle:
     def metrics(self) -> MotionMetrics:
         """A snapshot of its metrics."""
         with self._lock:
-            return dataclasses.replace(self._metrics)
+            return self._metrics.copy()
 
     @property
     def done(self) -> bool:
@@ -126,7 +128,7 @@ class MotionHandle:
 
     def _publish(self, metrics: MotionMetrics) -> None:
         with self._lock:
-            self._metrics = dataclasses.replace(metrics)
+            self._metrics = metrics.copy()
 
     def _finish(self, status: PrimitiveStatus, reason: str, safety: bool = False) -> bool:
         with self._lock:
@@ -223,6 +225,8 @@ def sample_violation(wrench: Wrench, config: Config, backing_off: bool = False) 
     Returns:
         The reason naming the value and the limit, or None when the sample is safe.
     """
+    if _clearly_safe(wrench, config, backing_off):
+        return None
     safety = config.safety
     values = np.concatenate([np.ravel(wrench.force), np.ravel(wrench.torque)])
     if values.shape != (6,) or not np.all(np.isfinite(values)):
@@ -242,6 +246,40 @@ def sample_violation(wrench: Wrench, config: Config, backing_off: bool = False) 
             f"torque {torque:.3f} N m above {limit} {scale * safety.max_torque_nm:.3f} N m{during}"
         )
     return None
+
+
+def _clearly_safe(wrench: Wrench, config: Config, backing_off: bool) -> bool:
+    """Whether :func:`sample_violation` finds nothing, decided on Python floats.
+
+    The loop checks every sample, and numpy's calls cost more than the arithmetic on six
+    floats. The squared magnitudes summed here may differ from numpy's norms in the last
+    bits, so a sample counts as clearly safe only with a margin of 1e-9 under each limit;
+    any other sample (near a limit, not finite, overloaded, not six float64 values) goes
+    through the rules themselves, which decide and word the reason exactly as before.
+    """
+    force, torque = wrench.force, wrench.torque
+    if (
+        type(force) is not np.ndarray
+        or type(torque) is not np.ndarray
+        or force.dtype is not _FLOAT64
+        or torque.dtype is not _FLOAT64
+        or force.shape != (3,)
+        or torque.shape != (3,)
+        or wrench.overload
+    ):
+        return False
+    safety = config.safety
+    scale = safety.backoff_factor if backing_off else 1.0
+    force_limit, torque_limit = scale * safety.max_force_n, scale * safety.max_torque_nm
+    if not (force_limit > 0.0 and torque_limit > 0.0):
+        return False
+    fx, fy, fz = force.tolist()
+    tx, ty, tz = torque.tolist()
+    # Not finite (NaN, inf or an overflow) fails both comparisons.
+    return (
+        fx * fx + fy * fy + fz * fz <= _CLEAR_MARGIN * force_limit * force_limit
+        and tx * tx + ty * ty + tz * tz <= _CLEAR_MARGIN * torque_limit * torque_limit
+    )
 
 
 class RepeatedSamples:

@@ -117,6 +117,17 @@ class MotionMetrics:
     lateral_force_n: tuple[float, float] | None = None
     reseats: int = 0
 
+    def copy(self) -> MotionMetrics:
+        """A shallow copy, as ``dataclasses.replace(self)`` makes (every field holds an
+        immutable value) at a fifth of its cost: the loop publishes one every cycle.
+
+        Returns:
+            The copy.
+        """
+        copied = object.__new__(type(self))
+        copied.__dict__.update(self.__dict__)
+        return copied
+
 
 def _square_corners(centre: FloatArray, half_side: float) -> FloatArray:
     """The four corners of a horizontal square around a position, (4, 3)."""
