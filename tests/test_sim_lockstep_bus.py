@@ -24,6 +24,11 @@ def test_frames_reach_the_other_ends_of_the_channel_only() -> None:
         assert host.recv(timeout=0) is None  # never waits
         assert device.recv(timeout=0) is None  # an end does not hear itself
         assert stranger.recv(timeout=0) is None
+        # A read that may wait takes python-can's loop: the same frame, or None in the end.
+        again = frame(0x01, b"\x02")
+        device.send(again)
+        assert host.recv(timeout=0.01) is again
+        assert host.recv(timeout=0.001) is None
     finally:
         for bus in (device, host, stranger):
             bus.shutdown()

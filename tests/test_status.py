@@ -168,11 +168,14 @@ def test_entries_kept_between_lines_equal_entries_built_afresh(tmp_path: Path) -
     py_trees.blackboard.Blackboard.set(KEY, 1.0)
     log = TickLog(tmp_path / "ticks.jsonl", lambda: float(tree.count), [KEY], keyframe_every=50)
     pairs: list[tuple[dict[str, Any], dict[str, Any]]] = []
-    log.subscribe(
-        lambda _line, snap: pairs.append(
-            (snap["behaviours"], snapshot(tree.root, tick=0, time_s=0.0)["behaviours"])
-        )
-    )
+    accesses: list[tuple[dict[str, Any], dict[str, Any]]] = []
+
+    def compare(_line: str, snap: dict[str, Any]) -> None:
+        afresh = snapshot(tree.root, tick=0, time_s=0.0)
+        pairs.append((snap["behaviours"], afresh["behaviours"]))
+        accesses.append((snap["blackboard"]["behaviours"], afresh["blackboard"]["behaviours"]))
+
+    log.subscribe(compare)
     log.attach(tree)
     tree.setup()
     tree.tick()
@@ -183,6 +186,14 @@ def test_entries_kept_between_lines_equal_entries_built_afresh(tmp_path: Path) -
     tree.tick()
     first.name = "First Step Renamed"
     parallel.add_child(py_trees.behaviours.Running("Added"))
+    # The key access map follows a key registered and a client attached between ticks.
+    writer = parallel.children[0]
+    writer.board.register_key("x", access=py_trees.common.Access.READ)
+    tree.tick()
+    reader = first.attach_blackboard_client(name="Reader", namespace="/insert")
+    reader.register_key("y", access=py_trees.common.Access.EXCLUSIVE_WRITE)
+    tree.tick()
+    writer.board.unregister_key("x")
     tree.tick()
     extra = py_trees.composites.Selector("Empty", memory=False)
     tree.root.add_child(extra)
@@ -195,6 +206,9 @@ def test_entries_kept_between_lines_equal_entries_built_afresh(tmp_path: Path) -
     assert len(pairs) >= 5
     for kept, afresh in pairs:
         assert kept == afresh
+    for kept, afresh in accesses:
+        assert kept == afresh
+    assert len({json.dumps(kept) for kept, _ in accesses}) == 4
     # An unchanged behaviour keeps its entry object from one line to the next.
     counter = next(i for i, e in pairs[-1][0].items() if e["name"] == "Counting Step")
     assert pairs[-1][0][counter] is pairs[-2][0][counter]

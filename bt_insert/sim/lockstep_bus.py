@@ -24,6 +24,7 @@ object). ``recv`` never waits: in lockstep a frame is either there or not yet se
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections import deque
 from typing import Any
@@ -33,6 +34,8 @@ import can
 _CHANNELS: dict[str, list[LockstepBus]] = {}
 _CHANNEL_ERRORS: dict[str, str] = {}
 _CHANNELS_LOCK = threading.Lock()
+_CAN_LOG = logging.getLogger("can.bus")
+"""The logger python-can's own receive loop traces every frame to (at its level 9)."""
 
 
 class LockstepBus(can.BusABC):
@@ -71,6 +74,29 @@ class LockstepBus(can.BusABC):
         for peer in self._peers:
             if peer is not self:
                 peer._inbox.append(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame that passes the filters, or None when none is queued.
+
+        A non-blocking read (``timeout`` 0, the lockstep driver's every poll) takes one
+        look, as python-can's loop does with no time left, without its clock reads; any
+        other timeout goes through that loop.
+
+        Args:
+            timeout: Seconds to wait; 0 does not wait, None waits forever.
+
+        Returns:
+            The frame, or None.
+
+        Raises:
+            can.CanOperationError: If this end is shut down or the channel failed.
+        """
+        if timeout is None or timeout > 0.0:
+            return super().recv(timeout)
+        msg, _ = self._recv_internal(timeout)
+        if msg is not None:
+            _CAN_LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+        return msg
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if not self._open:

@@ -59,6 +59,11 @@ _UNTOUCHED = frozenset(
 )
 """Blackboard activity that leaves a value as it was."""
 
+_ClientKeys = tuple[
+    py_trees.behaviour.Behaviour, py_trees.blackboard.Client, set[str], set[str], set[str]
+]
+"""A behaviour, one of its blackboard clients and the keys it reads, writes, owns."""
+
 LineListener = Callable[[str, dict[str, Any]], None]
 """Called with each written line (JSON text, no newline) and the full snapshot it encodes."""
 
@@ -224,7 +229,7 @@ class TickLog:
         self._listeners: list[LineListener] = []
         self._last_keyframe_tick: int | None = None
         self._summaries: dict[str, tuple[Any, str]] = {}
-        self._access_kept: tuple[tuple[Any, ...], dict[str, dict[str, str]]] | None = None
+        self._access_kept: tuple[list[_ClientKeys], dict[str, dict[str, str]]] | None = None
         self._entries = BehaviourEntries()
         self.lines = 0
         self.keyframes = 0
@@ -289,13 +294,15 @@ class TickLog:
 
     def _access(self, nodes: list[py_trees.behaviour.Behaviour]) -> dict[str, dict[str, str]]:
         """:func:`blackboard_access` of the tree, kept while no client's keys change."""
-        signature = tuple(
-            (node, client, tuple(client.read), tuple(client.write), tuple(client.exclusive))
+        kept = self._access_kept
+        if kept is not None and _same_clients(kept[0], nodes):
+            return kept[1]
+        signature = [
+            (node, client, set(client.read), set(client.write), set(client.exclusive))
             for node in nodes
             for client in node.blackboards
-        )
-        if self._access_kept is None or self._access_kept[0] != signature:
-            self._access_kept = (signature, blackboard_access(nodes))
+        ]
+        self._access_kept = (signature, blackboard_access(nodes))
         return self._access_kept[1]
 
     @staticmethod
@@ -380,6 +387,30 @@ class TickLog:
     def close(self) -> None:
         """Closes the file."""
         self._file.close()
+
+
+def _same_clients(signature: list[_ClientKeys], nodes: list[py_trees.behaviour.Behaviour]) -> bool:
+    """Whether the tree's blackboard clients are those of ``signature``, with the same keys.
+
+    Compared in place, without building the tree's signature anew on every tick.
+    """
+    count = len(signature)
+    index = 0
+    for node in nodes:
+        for client in node.blackboards:
+            if index == count:
+                return False
+            known_node, known_client, read, write, exclusive = signature[index]
+            if (
+                known_node is not node
+                or known_client is not client
+                or client.read != read
+                or client.write != write
+                or client.exclusive != exclusive
+            ):
+                return False
+            index += 1
+    return index == count
 
 
 def _same_state(previous: dict[str, Any], current: dict[str, Any]) -> bool:
