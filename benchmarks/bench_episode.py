@@ -32,9 +32,11 @@ followed by the per-phase CPU seconds of the warm episodes.
 With ``--baseline REV`` (a git revision, e.g. ``a21589e``) the warm episodes run instead in
 two child processes, one importing this tree and one importing ``REV`` (see
 ``benchmarks/baseline.py``), episode by episode in turns, after a warm-up episode each;
-the table gives both sides' median per phase and their ratio, and the last line is
-``cpu_s_per_episode=... baseline_cpu_s_per_episode=... speedup=... real_time_factor=...
-baseline_real_time_factor=...`` followed by this tree's per-phase medians.
+the table gives both sides' median per phase, their ratio and the median of the
+per-episode ratios (``paired``: robust to load that shifts between episodes), and the
+last line is ``cpu_s_per_episode=... baseline_cpu_s_per_episode=... speedup=...
+paired_speedup=... real_time_factor=... baseline_real_time_factor=...`` followed by this
+tree's per-phase medians.
 
 Run: ``.venv/bin/python benchmarks/bench_episode.py [--baseline REV]``
 """
@@ -44,6 +46,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import resource
 import statistics
 import subprocess
@@ -212,6 +215,17 @@ def _ask(child: subprocess.Popen[str], index: int) -> dict[str, float]:
     return answer
 
 
+def paired_ratio(this: list[float], base: list[float]) -> float | None:
+    """Median over the episodes of the baseline's time over this tree's, episode by episode.
+
+    The episodes differ tenfold in length, so the median of each side alone may pick
+    different episodes when the load shifts; the ratio of each pair, run side by side,
+    does not. None when this tree spent no time in every episode.
+    """
+    ratios = [b / t for t, b in zip(this, base, strict=True) if t > 0]
+    return statistics.median(ratios) if ratios else None
+
+
 def compare(revision: str) -> None:
     """This tree against ``revision``: the warm episodes in turns, medians per phase."""
     count = len(episode_specs(SCENE, 1, 0))
@@ -231,17 +245,21 @@ def compare(revision: str) -> None:
                 child.stdin.close()
                 child.wait()
     this, base = phases["this"], phases["baseline"]
-    print(f"{'phase':>10} {'this s':>8} {revision[:10]:>10} {'ratio':>6}")
+    print(f"{'phase':>10} {'this s':>8} {revision[:10]:>10} {'ratio':>6} {'paired':>6}")
     for phase in ("total", *PHASES, "other"):
         mine, theirs = statistics.median(this[phase]), statistics.median(base[phase])
         ratio = f"{theirs / mine:6.1f}" if mine > 0 else "     -"
-        print(f"{phase:>10} {mine:8.3f} {theirs:10.3f} {ratio}")
+        pairs = paired_ratio(this[phase], base[phase])
+        paired = f"{pairs:6.2f}" if pairs is not None else "     -"
+        print(f"{phase:>10} {mine:8.3f} {theirs:10.3f} {ratio} {paired}")
     per_episode = statistics.median(this["total"])
     per_base = statistics.median(base["total"])
     split = " ".join(f"{p}={statistics.median(this[p]):.3f}" for p in (*PHASES, "other"))
     print(
         f"cpu_s_per_episode={per_episode:.3f} baseline_cpu_s_per_episode={per_base:.3f} "
-        f"speedup={per_base / per_episode:.2f} real_time_factor={real_time_factor(this):.1f} "
+        f"speedup={per_base / per_episode:.2f} "
+        f"paired_speedup={paired_ratio(this['total'], base['total']) or math.nan:.2f} "
+        f"real_time_factor={real_time_factor(this):.1f} "
         f"baseline_real_time_factor={real_time_factor(base):.1f} {split}"
     )
 
