@@ -164,6 +164,60 @@ def test_a_delta_carries_structure_changes_and_unset_keys() -> None:
     assert rebuilt == after
 
 
+def test_entries_kept_between_lines_equal_entries_built_afresh(tmp_path: Path) -> None:
+    tree = _tree()
+    first, parallel = tree.root.children
+    py_trees.blackboard.Blackboard.set(KEY, 1.0)
+    log = TickLog(tmp_path / "ticks.jsonl", lambda: float(tree.count), [KEY], keyframe_every=50)
+    pairs: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    accesses: list[tuple[dict[str, Any], dict[str, Any]]] = []
+
+    def compare(_line: str, snap: dict[str, Any]) -> None:
+        afresh = snapshot(tree.root, tick=0, time_s=0.0)
+        pairs.append((snap["behaviours"], afresh["behaviours"]))
+        accesses.append((snap["blackboard"]["behaviours"], afresh["blackboard"]["behaviours"]))
+
+    log.subscribe(compare)
+    log.attach(tree)
+    tree.setup()
+    tree.tick()
+    tree.tick()
+    # Changes no tick makes: a feedback message and a name edited on a behaviour the memory
+    # sequence no longer visits, a child added, a composite's children emptied.
+    first.feedback_message = "edited between ticks"
+    tree.tick()
+    first.name = "First Step Renamed"
+    parallel.add_child(py_trees.behaviours.Running("Added"))
+    # The key access map follows a key registered and a client attached between ticks.
+    writer = parallel.children[0]
+    writer.board.register_key("x", access=py_trees.common.Access.READ)
+    tree.tick()
+    reader = first.attach_blackboard_client(name="Reader", namespace="/insert")
+    reader.register_key("y", access=py_trees.common.Access.EXCLUSIVE_WRITE)
+    tree.tick()
+    writer.board.unregister_key("x")
+    tree.tick()
+    extra = py_trees.composites.Selector("Empty", memory=False)
+    tree.root.add_child(extra)
+    tree.tick()
+    extra.feedback_message = "a composite's details change with its feedback"
+    tree.tick()
+    parallel.policy = py_trees.common.ParallelPolicy.SuccessOnOne()  # its details alone
+    log.write(tree, force=True)
+    log.close()
+    assert len(pairs) >= 5
+    for kept, afresh in pairs:
+        assert kept == afresh
+    for kept, afresh in accesses:
+        assert kept == afresh
+    assert len({json.dumps(kept) for kept, _ in accesses}) == 4
+    # An unchanged behaviour keeps its entry object from one line to the next.
+    counter = next(i for i, e in pairs[-1][0].items() if e["name"] == "Counting Step")
+    assert pairs[-1][0][counter] is pairs[-2][0][counter]
+    rebuilt = read_log(tmp_path / "ticks.jsonl")
+    assert [snap["behaviours"] for snap in rebuilt] == [kept for kept, _ in pairs]
+
+
 def test_an_episode_log_rebuilds_every_tick_exactly_and_is_twenty_times_smaller(
     first_time_run: FirstTimeRun,
 ) -> None:
