@@ -439,8 +439,10 @@ class Cell:
         peg_seated_depth_mm: Insertion depth of the held plug (how deep its tip goes into
             its receptacle when seated), when the cell knows it; the configuration's
             ``insertion.seat.depth_mm`` takes precedence.
-        peg_max_play_mm: Largest lateral play the held plug has in its mate, when the cell
-            knows it; the configuration's ``insertion.wiggle.max_play_mm`` takes precedence.
+        peg_free_set_mm: Free set of the held plug in its mate, when the cell knows it:
+            ``(N, 2)`` polygon vertices in the plug's frame, mm, the positions of its centre
+            where it fits (:mod:`bt_insert.motion.fit`); the configuration's
+            ``insertion.wiggle.free_set_mm`` and ``expected_play_mm`` take precedence.
         advance: In lockstep simulation, moves the world forward by ``dt`` seconds
             (robot integration, contact, sensor frames, clock). None on a real cell.
         ground_truth: Simulator-only access to the true scene state, for tests and
@@ -463,7 +465,7 @@ class Cell:
     T_tool_camera: NDArray[np.float64]
     peg_camera: PegViewCamera | None = None
     peg_seated_depth_mm: float | None = None
-    peg_max_play_mm: float | None = None
+    peg_free_set_mm: NDArray[np.float64] | None = None
     advance: Callable[[float], None] | None = None
     ground_truth: Any = None
     closers: list[Callable[[], None]] = field(default_factory=list)

@@ -25,6 +25,8 @@ Coordinate = Annotated[float, Field(ge=-10_000.0, le=10_000.0)]
 """A world coordinate in mm: the reach of any arm is well inside 10 m."""
 GraspOffset = Annotated[float, Field(ge=-50.0, le=50.0)]
 GraspTilt = Annotated[float, Field(ge=-45.0, le=45.0)]
+FreeSetCoordinate = Annotated[float, Field(ge=-10.0, le=10.0)]
+"""A vertex coordinate of a plug's free set in its mate, mm: plays are tenths of a mm."""
 MAX_N_ID = 32
 """Most holes an episode tries (the tree holds N_ID x N_SE2 attempt subtrees)."""
 YAW_CANDIDATE_COUNTS = {"rect4": 4, "fine": 12}
@@ -527,12 +529,15 @@ class WiggleConfig(Section):
     """The lateral probe that checks a seated peg is held by the walls of its hole."""
 
     travel_mm: float = Field(
-        1.2,
+        1.5,
         gt=0,
         le=20,
         description=(
-            "Longest travel from the middle in either direction: a leg that meets no wall"
-            " within it shows a peg that is not in a fitting hole"
+            "Longest travel of a leg, from the middle to the first wall and from where the"
+            " plug touched it to the opposite wall: a leg that meets no wall within it shows"
+            " a peg that is not in a fitting hole. More than the widest free set of a mate"
+            " (1.04 mm for the printed triangle) plus the wrist's deflection at force_n"
+            " (0.4 mm at 5 N/mm)"
         ),
     )
     force_n: float = Field(
@@ -554,22 +559,49 @@ class WiggleConfig(Section):
             " take the wrist's compliance out of the play"
         ),
     )
+    directions: int = Field(
+        4,
+        ge=2,
+        le=8,
+        description=(
+            "Probe axes, spread evenly over a half turn from the tool's x axis: 2 probes x"
+            " and y, 4 the diagonals too (a round plug in a square opening travels 1.41"
+            " times its play along them, in its round mate its play); each axis costs about"
+            " 1.4 s"
+        ),
+    )
+    free_set_mm: tuple[tuple[FreeSetCoordinate, FreeSetCoordinate], ...] | None = Field(
+        None,
+        description=(
+            "Free set of the held plug in its mate: the positions of its centre where it"
+            " fits, polygon vertices [x, y] in the plug's frame, mm (a rectangle of the play"
+            " along each side for a rectangular plug; only the shape counts, not where it"
+            " lies; its convex hull is taken); the verdict allows along each probe axis its"
+            " extent along it plus play_tolerance_mm. None: a disc of expected_play_mm, else"
+            " the cell's free set (the simulated cell computes it from its plug and mates)"
+        ),
+    )
     expected_play_mm: float | None = Field(
         None,
         gt=0,
         le=20,
         description=(
-            "Lateral play of the held plug in its mate, compliance taken out; None: the"
-            " cell's figure, else 0.3 mm (the upper clearance of consumer connectors)"
+            "Lateral play of the held plug in its mate, compliance taken out, the same in"
+            " every direction (a round free set; give free_set_mm for any other); None:"
+            " the cell's free set, else a disc of 0.3 mm (the upper clearance of consumer"
+            " connectors)"
         ),
     )
     play_tolerance_mm: float = Field(
-        0.15,
+        0.1,
         ge=0,
         le=5,
         description=(
-            "Measured play allowed beyond expected_play_mm along either axis; more is a"
-            " larger opening than the mate"
+            "Measured play allowed along a probe axis beyond the extent of the mate's free"
+            " set along it; more is a larger opening than the mate, or one of another shape."
+            " The probe's scatter: in eval fit no plug in its mate read more than 0.01 mm"
+            " beyond it; a real arm adds its repeatability at each wall (0.02 mm for a"
+            " MELFA RV-4FRL) and the sensor's noise over the force ramp"
         ),
     )
     speed_mm_s: float = Field(2.0, gt=0, le=100)
@@ -590,8 +622,26 @@ class WiggleConfig(Section):
         1.0,
         gt=0,
         le=60,
-        description="Longest wait for the press to relax to press_force_n before the probe",
+        description=(
+            "Longest wait for the press to relax to press_force_n, and the wrist's lateral"
+            " deflection left by the seat push to go slack, before the probe"
+        ),
     )
+
+    @field_validator("free_set_mm")
+    @classmethod
+    def _free_set_is_a_polygon(
+        cls, value: tuple[tuple[float, float], ...] | None
+    ) -> tuple[tuple[float, float], ...] | None:
+        if value is None:
+            return value
+        if len(value) < 3:
+            raise ValueError(f"a polygon needs at least 3 vertices, got {len(value)}")
+        xy = np.asarray(value, dtype=float)
+        twice_area = np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+        if abs(twice_area) < 1e-8:
+            raise ValueError("the vertices enclose no area")
+        return value
 
 
 class TouchConfig(Section):

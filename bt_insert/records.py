@@ -60,10 +60,12 @@ class AttemptRecord:
         reseat_freed: Whether a re-seat pushed the plug to its insertion depth; None when
             none was made.
         peak_force_n: Largest force magnitude read during the attempt.
-        wiggle_play_mm: Play between the walls along the tool's x and y axes, as the tool
-            moved (the wrist's compliance included).
+        fit_axes_deg: The axes the fit probe pushed along, degrees from the tool's x axis.
+        wiggle_play_mm: Play between the walls along each of them, as the tool moved (the
+            wrist's compliance included).
         fit_play_mm: The same with the compliance taken out: the clearance measured.
-        fit_max_play_mm: The largest play a mate allows (expected play plus tolerance).
+        fit_max_play_mm: The largest play a mate allows along each (the longest chord of
+            its free set along the axis plus the tolerance).
         fit_verdict: What the lateral probe concluded (held by walls, too loose, free).
         entry_offset_mm: How far from the approach's tool position the tool stood when the
             peg was verified: the offset of the opening it entered from the hole's belief.
@@ -104,9 +106,10 @@ class AttemptRecord:
     reseats: int = 0
     reseat_freed: bool | None = None
     peak_force_n: float = 0.0
-    wiggle_play_mm: tuple[float | None, float | None] | None = None
-    fit_play_mm: tuple[float | None, float | None] | None = None
-    fit_max_play_mm: float | None = None
+    fit_axes_deg: tuple[float, ...] | None = None
+    wiggle_play_mm: tuple[float | None, ...] | None = None
+    fit_play_mm: tuple[float | None, ...] | None = None
+    fit_max_play_mm: tuple[float, ...] | None = None
     fit_verdict: str | None = None
     entry_offset_mm: float | None = None
     belief_before: BeliefEstimate | None = None

@@ -178,7 +178,11 @@ def test_attempt_inserts_the_peg(sim_perception: PerceptionResult, sim_context: 
         # and how far from the approach the peg went in (within the spiral's reach).
         assert record.fit_verdict and record.fit_verdict.startswith("held by walls")
         assert record.fit_max_play_mm is not None and record.fit_play_mm is not None
-        assert max(p for p in record.fit_play_mm if p is not None) <= record.fit_max_play_mm
+        assert record.fit_axes_deg == (0.0, 90.0, 45.0, 135.0)
+        assert all(
+            p is not None and p <= limit
+            for p, limit in zip(record.fit_play_mm, record.fit_max_play_mm, strict=True)
+        )
         spiral = sim_context.config.insertion.spiral.max_radius_mm
         assert record.entry_offset_mm is not None and record.entry_offset_mm <= spiral + 1.0
 

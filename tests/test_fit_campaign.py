@@ -54,7 +54,35 @@ def test_every_plug_seated_in_its_mate_is_accepted(nuc: Scene, peg: str) -> None
             break
     assert trial.seated and trial.accepted, trial
     assert trial.fit_play_mm is not None and trial.max_play_mm is not None
-    assert max(p for p in trial.fit_play_mm if p is not None) <= trial.max_play_mm
+    assert trial.fit_axes_deg == (0.0, 90.0, 45.0, 135.0)
+    assert all(
+        p is not None and p <= limit
+        for p, limit in zip(trial.fit_play_mm, trial.max_play_mm, strict=True)
+    )
+
+
+def test_a_round_plug_in_the_square_it_fits_is_rejected_along_the_diagonals() -> None:
+    # The printed circle fits the printed square as closely as its round mate along the
+    # square's sides, and travels 1.41 times as far along its diagonals: the square's
+    # corners are free. Its mate's free set is a disc, as wide along every axis.
+    printed = load_scene("printed", seed=3)
+    circle, square = printed.peg("circle"), printed.hole("square")
+    verified = []
+    for seed in range(3):
+        trial = run_trial(printed, circle, square, 0, CONFIG, np.random.default_rng(seed))
+        assert not trial.accepted and not trial.seated, trial
+        verified += [trial] if trial.ended == "verify" else []
+    for trial in verified:
+        assert trial.depth_mm == pytest.approx(circle.seated_depth_mm, abs=0.5)
+    # Those whose every wall was met (a leg that met none is rejected as free).
+    measured = [t for t in verified if t.fit_play_mm is not None and None not in t.fit_play_mm]
+    assert measured, "no attempt reached the verdict with every wall met"
+    for trial in measured:
+        assert trial.max_play_mm is not None
+        sides = [p for p in trial.fit_play_mm[:2] if p is not None]
+        diagonals = [p for p in trial.fit_play_mm[2:] if p is not None]
+        assert max(sides) <= trial.max_play_mm[0] < min(diagonals), trial
+        assert trial.reason.startswith("too loose for a mate along tool"), trial.reason
 
 
 @pytest.mark.parametrize(("scene", "trials"), [("nuc-backpanel", 40), ("printed", 16)])
@@ -63,16 +91,7 @@ def test_accepted_only_when_seated_in_a_mate(scene: str, trials: int) -> None:
     results = [run_planned(loaded, plan, CONFIG) for plan in plan_trials(loaded, trials, 11)]
     summary = summarise(results)
     assert summary["trials"] == trials
-    # A round peg in a polygonal opening it is inscribed in (the printed circle in the
-    # square) moves in translation exactly as in its mate and turns freely in both: no
-    # force probe can tell them apart (docs/evaluation.md, "The fit campaign"). Any other
-    # is a defect.
-    unobservable = [
-        t
-        for t in summary["false_success_trials"]
-        if loaded.peg(t["peg"]).symmetry == 0.0 and loaded.hole(t["hole"]).spec.symmetry != 0.0
-    ]
-    assert summary["false_successes"] == len(unobservable), summary["false_success_trials"]
+    assert summary["false_successes"] == 0, summary["false_success_trials"]
     # Most combinations are wrong holes or yaws: the campaign is adversarial.
     assert sum(not r.mate for r in results) > trials // 2
 

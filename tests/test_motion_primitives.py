@@ -524,17 +524,72 @@ def test_wiggle_meets_the_walls_of_a_hole_and_measures_the_play() -> None:
     )
     assert wiggle.status is PrimitiveStatus.SUCCEEDED, wiggle.reason
     assert wiggle.metrics.wiggle_free is None
+    assert wiggle.metrics.wiggle_axes_deg == (0.0, 90.0, 45.0, 135.0)
     threshold = CONFIG.insertion.wiggle.force_n
-    expected = 2 * clearance + 2 * threshold / k
-    assert wiggle.metrics.wiggle_play_mm == pytest.approx((expected, expected), abs=0.03)
-    # With the compliance taken out from the force ramp, the play is the clearance.
+    side, diagonal = 2 * clearance, 2 * clearance * math.sqrt(2.0)
+    deflected = 2 * threshold / k
+    expected = (side + deflected,) * 2 + (diagonal + deflected,) * 2
+    assert wiggle.metrics.wiggle_play_mm == pytest.approx(expected, abs=0.03)
+    # With the compliance taken out from the force ramp, the play is the clearance: the
+    # square's side along x and y, its diagonal along the diagonals.
     fit = wiggle.metrics.wiggle_fit_play_mm
-    assert fit == pytest.approx((2 * clearance, 2 * clearance), abs=0.03)
+    assert fit == pytest.approx((side, side, diagonal, diagonal), abs=0.03)
     # It ends in the middle of the play, and pushes little past the threshold (it brakes
     # within a few cycles at its slow speed).
     assert np.allclose(state.position[:2], 0.0, atol=0.03)
     pushes = [np.linalg.norm(walls(p, 0.0)) for p in poses]
     assert max(pushes) <= threshold + 0.3
+
+
+def test_wiggle_lets_the_wrist_go_slack_before_it_probes() -> None:
+    clearance, k = 0.2, 5.0
+
+    def walls(pose: FloatArray, t: float) -> FloatArray:
+        offset = pose[:2, 3]
+        return -k * np.sign(offset) * np.maximum(0.0, np.abs(offset) - clearance)
+
+    # The seat push left the setpoint 0.45 mm past the +x wall: 2.25 N against the plug,
+    # above the wall force, before the probe has moved.
+    start = MotionState.at_rest(tool_down_pose(clearance + 0.45, 0.1, PLATE_Z - 5.0))
+    wiggle = Wiggle(CONFIG)
+    drive(wiggle, start, lambda pose, t: PLATE_Z - 5.0 + 0.5 / STIFFNESS, lateral=walls)
+    assert wiggle.status is PrimitiveStatus.SUCCEEDED, wiggle.reason
+    side, diagonal = 2 * clearance, 2 * clearance * math.sqrt(2.0)
+    fit = wiggle.metrics.wiggle_fit_play_mm
+    assert fit == pytest.approx((side, side, diagonal, diagonal), abs=0.03)
+
+
+def test_wiggle_wants_the_opposite_wall_within_its_travel_of_the_first() -> None:
+    k = 5.0
+    travel = CONFIG.insertion.wiggle.travel_mm
+    deflected = CONFIG.insertion.wiggle.force_n / k
+
+    def walls(low_x: float) -> Lateral:
+        def force(pose: FloatArray, t: float) -> FloatArray:
+            # Along x free from low_x to 0.05 mm, along y 0.2 mm either way: a long free set
+            # the probe starts in the middle of, 0.05 mm short of its +x wall.
+            x, y = pose[:2, 3]
+            fx = -k * (max(0.0, x - 0.05) + min(0.0, x - low_x))
+            fy = -k * (max(0.0, y - 0.2) + min(0.0, y + 0.2))
+            return np.array([fx, fy])
+
+        return force
+
+    def press(pose: FloatArray, t: float) -> float:
+        return PLATE_Z - 5.0 + 0.5 / STIFFNESS
+
+    start = MotionState.at_rest(tool_down_pose(-0.3, 0.0, PLATE_Z - 5.0))
+    # The -x wall lies within the travel of the +x wall (with the wrist's deflection there).
+    within = 0.05 - (travel - deflected - 0.1)
+    held = Wiggle(CONFIG)
+    drive(held, start, press, lateral=walls(within))
+    assert held.metrics.wiggle_free is None, held.reason
+    assert held.metrics.wiggle_fit_play_mm[0] == pytest.approx(0.05 - within, abs=0.03)
+    # Beyond it, the probe reads no wall, however near the middle it started.
+    beyond = 0.05 - (travel - deflected + 0.1)
+    free = Wiggle(CONFIG)
+    drive(free, start, press, lateral=walls(beyond))
+    assert free.metrics.wiggle_free == "-x"
 
 
 def test_wiggle_finds_no_wall_for_a_peg_resting_on_the_plate() -> None:
@@ -546,7 +601,7 @@ def test_wiggle_finds_no_wall_for_a_peg_resting_on_the_plate() -> None:
     _, poses = drive(wiggle, start, flat, lateral=friction)
     assert wiggle.status is PrimitiveStatus.SUCCEEDED
     assert wiggle.metrics.wiggle_free == "+x"
-    assert "no wall within 1.20 mm" in wiggle.reason
+    assert "no wall within 1.50 mm" in wiggle.reason
     travel = np.abs(poses[:, 0, 3]).max()
     assert CONFIG.insertion.wiggle.travel_mm <= travel <= CONFIG.insertion.wiggle.travel_mm + 0.02
 

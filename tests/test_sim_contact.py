@@ -353,3 +353,34 @@ def test_a_plug_resting_on_a_larger_openings_lead_in_climbs_it_where_a_mate_hold
     z = model.state.tip_z - 0.5 / STIFFNESS if model.state else 0.0
     followed, peak = _pull(model, mate, z, axis, reach=1.0)
     assert followed < 2 * mate.spec.clearance_mm and peak > 2.0
+
+
+def test_a_round_peg_is_free_within_a_disc_in_its_mate_and_a_square_in_the_square() -> None:
+    # Pushed from the middle, the walls stop the peg where the free set ends along the push:
+    # 0.3 mm (less the fit margin) every way in its round mate, 0.42 mm along the diagonals
+    # of the square it fits, whose corners are free.
+    printed = load_scene("printed", seed=0)
+    circle = printed.peg("circle")
+    top = printed.plate.top_z
+    reach = {}
+    for name in ("circle", "square"):
+        hole = printed.hole(name)
+        model = ContactModel(printed, circle, stiffness_n_per_mm=STIFFNESS)
+        state = _press(model, hole, force=2.0)
+        assert state.hole_index == hole.index
+        assert state.depth_mm == pytest.approx(circle.seated_depth_mm)
+        z = top - state.depth_mm - 2.0 / STIFFNESS
+        for angle in (0.0, 45.0, 90.0, 135.0, 225.0):
+            u = np.array([math.cos(math.radians(angle)), math.sin(math.radians(angle))])
+            for t in np.linspace(0.0, 1.0, 41):
+                x, y = hole.to_world([tuple(t * u)])[0]
+                state = model.update(tool_down_pose(x, y, z, hole.yaw))
+            reach[name, angle] = float(np.hypot(*(np.array(state.peg_pose[:2]) - hole.xy)))
+            x, y = hole.xy
+            model.update(tool_down_pose(x, y, z, hole.yaw))
+    for angle in (0.0, 45.0, 90.0, 135.0, 225.0):
+        assert reach["circle", angle] == pytest.approx(0.28, abs=0.02)
+    for angle in (0.0, 90.0):
+        assert reach["square", angle] == pytest.approx(0.28, abs=0.02)
+    for angle in (45.0, 135.0, 225.0):
+        assert reach["square", angle] == pytest.approx(0.28 * math.sqrt(2.0), abs=0.03)

@@ -12,9 +12,16 @@ import yaml
 from bt_insert.errors import InputError
 from bt_insert.geometry import tool_down_pose
 from bt_insert.sim import shapes
+from bt_insert.sim.cell import free_set_mm
 from bt_insert.sim.contact import ContactModel
 from bt_insert.sim.heightfield import LABEL_CLUTTER, LABEL_PEG, LABEL_PLATE, LABEL_TABLE
-from bt_insert.sim.peg import RECESS_MARGIN_MM, peg_for, peg_heightfield, seated_depth_in
+from bt_insert.sim.peg import (
+    RECESS_MARGIN_MM,
+    free_set_in,
+    peg_for,
+    peg_heightfield,
+    seated_depth_in,
+)
 from bt_insert.sim.scene_file import builtin_scene_names, load_scene, scene_from_dict
 
 
@@ -281,6 +288,31 @@ def test_peg_is_the_hole_shrunk_by_the_clearance(nuc) -> None:
     (tab,) = rj45.tabs
     assert shapes.area(tab.outline_mm) == pytest.approx(3.6 * 1.1)
     assert tab.height_mm == 0.0
+
+
+def test_the_free_set_of_a_negative_is_its_clearance_on_every_side() -> None:
+    printed = load_scene("printed", seed=0)
+    square = free_set_in(printed.peg("square"), printed.hole("square").spec)
+    assert square.min(axis=0) == pytest.approx([-0.3, -0.3], abs=3e-3)
+    assert square.max(axis=0) == pytest.approx([0.3, 0.3], abs=3e-3)
+    # Its corners: the square plug moves diagonally into the corners of its mate (the
+    # samples stand 1 um inside the outline, so the set is 1 um wider a side).
+    assert np.abs(square).sum(axis=1).max() == pytest.approx(0.6, abs=3e-3)
+    circle = free_set_in(printed.peg("circle"), printed.hole("circle").spec)
+    assert np.hypot(*circle.T) == pytest.approx(np.full(len(circle), 0.3), abs=2e-3)
+    # The round plug in the square opening: the square's free set, corners and all.
+    in_square = free_set_in(printed.peg("circle"), printed.hole("square").spec)
+    assert np.abs(in_square).sum(axis=1).max() == pytest.approx(0.6, abs=3e-3)
+    assert not in_square.flags.writeable  # computed once and shared
+
+
+def test_the_free_set_of_a_plug_is_bounded_by_its_features_too(nuc) -> None:
+    # The USB-A shell has 0.25 mm a side in its receptacle across, 0.9 mm below and 0.3
+    # above; the tongue in the plug's cavity leaves 0.2 mm a side and 0.15 mm above and below.
+    usb_a = free_set_in(nuc.peg("usb-a"), nuc.hole("usb-a").spec)
+    assert usb_a.min(axis=0) == pytest.approx([-0.2, -0.15], abs=2e-3)
+    assert usb_a.max(axis=0) == pytest.approx([0.2, 0.15], abs=2e-3)
+    assert free_set_mm(nuc, nuc.peg("usb-a")) == pytest.approx(usb_a)
 
 
 def test_peg_heightfield_shows_the_tip_face_and_recesses(nuc) -> None:

@@ -36,7 +36,7 @@ from bt_insert.motion.depth import (
     is_short,
     uncompressed_drop,
 )
-from bt_insert.motion.fit import judge_fit, play_limit
+from bt_insert.motion.fit import judge_fit, mate_free_set, travel_limits
 from bt_insert.motion.primitives import (
     GuardedDescend,
     MoveTo,
@@ -743,9 +743,12 @@ class VerifyInserted(AttemptStep):
     press; the fit is measured by a force-guarded
     :class:`~bt_insert.motion.primitives.Wiggle` and judged by
     :func:`~bt_insert.motion.fit.judge_fit`: a peg resting on the plate, on a lead-in or at
-    the same depth in a larger opening travels on or shows more play than its mate allows,
-    where a seated one meets vertical walls within its clearance. Sets ``inserted`` on
-    success; the attempt records the measured and the allowed play and the verdict.
+    the same depth in a larger opening or one of another shape travels on or shows more
+    play along some axis than its mate allows (the longest chord of the mate's free set
+    along it, :func:`~bt_insert.motion.fit.travel_limits`, the free set turned by the
+    attempt's estimated grasp yaw), where a seated one meets vertical walls within its
+    clearance. Sets ``inserted`` on success; the attempt records the axes probed, the
+    measured and the allowed play and the verdict.
     """
 
     step = "verify"
@@ -769,13 +772,26 @@ class VerifyInserted(AttemptStep):
         metrics = handle.metrics
         insertion = self.context.config.insertion
         self.report_peak()
+        record = self.context.attempts.running()
+        # The plug's frame from the tool's: the grasp yaw the attempt allowed for.
+        grasp_yaw = (
+            0.0 if record is None or record.peg_yaw is None else record.peg_yaw - record.world_yaw
+        )
+        limits = travel_limits(
+            mate_free_set(insertion.wiggle, self.context.cell.peg_free_set_mm),
+            metrics.wiggle_axes_deg,
+            grasp_yaw,
+            insertion.wiggle.play_tolerance_mm,
+        )
         fit = judge_fit(
             metrics.wiggle_fit_play_mm,
+            metrics.wiggle_axes_deg,
             metrics.wiggle_free,
-            play_limit(insertion.wiggle, self.context.cell.peg_max_play_mm),
+            limits,
             insertion.wiggle.travel_mm,
         )
         self.context.attempts.report(
+            fit_axes_deg=fit.axes_deg,
             wiggle_play_mm=metrics.wiggle_play_mm,
             fit_play_mm=fit.play_mm,
             fit_max_play_mm=fit.max_play_mm,

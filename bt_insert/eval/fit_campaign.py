@@ -34,7 +34,7 @@ from bt_insert.config import Config, with_overrides
 from bt_insert.errors import InputError
 from bt_insert.geometry import tool_down_pose
 from bt_insert.motion.depth import drop_below_contact, has_entered, is_seated, is_short
-from bt_insert.motion.fit import judge_fit, play_limit
+from bt_insert.motion.fit import judge_fit, mate_free_set, travel_limits
 from bt_insert.motion.primitives import (
     GuardedDescend,
     Primitive,
@@ -46,7 +46,7 @@ from bt_insert.motion.primitives import (
 )
 from bt_insert.motion.trajectory import MotionState
 from bt_insert.output_dir import prepare_dir, write_text
-from bt_insert.sim.cell import max_play_mm
+from bt_insert.sim.cell import free_set_mm
 from bt_insert.sim.contact import ContactModel
 from bt_insert.sim.peg import PegSpec
 from bt_insert.sim.scene import PlacedHole, Scene
@@ -74,8 +74,9 @@ class FitTrial:
         seated: The contact model's truth: seated in a mate.
         reason: Why the attempt ended.
         depth_mm: Drop below the reference where the probe ended, mm (None before it).
-        fit_play_mm: Compliance-free play measured along tool x and y.
-        max_play_mm: The play the verdict allowed.
+        fit_axes_deg: The probe's axes, degrees from the tool's x axis.
+        fit_play_mm: Compliance-free play measured along each.
+        max_play_mm: The play the verdict allowed along each.
         reseats: Re-seats made after the push stopped short.
     """
 
@@ -89,8 +90,9 @@ class FitTrial:
     seated: bool
     reason: str
     depth_mm: float | None = None
-    fit_play_mm: tuple[float | None, float | None] | None = None
-    max_play_mm: float | None = None
+    fit_axes_deg: tuple[float, ...] | None = None
+    fit_play_mm: tuple[float | None, ...] | None = None
+    max_play_mm: tuple[float, ...] | None = None
     reseats: int = 0
 
     @property
@@ -218,11 +220,19 @@ def run_trial(
     wiggle = Wiggle(config)
     arm.run(wiggle)
     depth = drop_below_contact(reference, float(arm.state.pose[2, 3]))
-    limit = play_limit(config.insertion.wiggle, max_play_mm(scene, peg))
+    axes = wiggle.metrics.wiggle_axes_deg
+    # The plug is held without a grasp yaw: its frame is the tool's.
+    limits = travel_limits(
+        mate_free_set(config.insertion.wiggle, free_set_mm(scene, peg)),
+        axes,
+        0.0,
+        config.insertion.wiggle.play_tolerance_mm,
+    )
     fit = judge_fit(
         wiggle.metrics.wiggle_fit_play_mm,
+        axes,
         wiggle.metrics.wiggle_free,
-        limit,
+        limits,
         config.insertion.wiggle.travel_mm,
     )
     depth_ok = is_seated(depth, expected, config.insertion.seat)
@@ -234,8 +244,9 @@ def run_trial(
         seated=bool(state is not None and state.seated),
         reason=fit.reason if depth_ok else f"depth {depth:.2f} mm of {expected:.2f}",
         depth_mm=depth,
+        fit_axes_deg=fit.axes_deg,
         fit_play_mm=fit.play_mm,
-        max_play_mm=limit,
+        max_play_mm=fit.max_play_mm,
         reseats=reseats,
     )
 

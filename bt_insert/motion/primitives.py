@@ -34,7 +34,7 @@ from bt_insert.motion.depth import (
     is_short,
     uncompressed_drop,
 )
-from bt_insert.motion.fit import zero_force_position
+from bt_insert.motion.fit import axis_name, probe_axes_deg, zero_force_position
 from bt_insert.motion.reseat import figure_eight, lift_ceiling, recentre_step
 from bt_insert.motion.spiral import ArchimedeanSpiral
 from bt_insert.motion.trajectory import CartesianGenerator, MotionState, direction_scales
@@ -79,11 +79,14 @@ class MotionMetrics:
         depth_mm: Drop below the contact height where it ended (SeatPush), mm.
         seating_force_n: Largest pressing force before the peg reached its insertion
             depth (SeatPush): what it took to seat it, N.
-        wiggle_play_mm: Distance between the tool positions where the walls along the
-            tool's x and y axes stopped it (Wiggle), the wrist's compliance included; None
-            for an axis not probed to its end.
+        wiggle_axes_deg: The axes the Wiggle probed, in order, degrees from the tool's x
+            axis (:func:`~bt_insert.motion.fit.probe_axes_deg`).
+        wiggle_play_mm: Per axis, the distance between the tool positions where its two
+            walls stopped it (Wiggle), the wrist's compliance included; None for an axis
+            not probed to its end.
         wiggle_fit_play_mm: The same play with the compliance taken out
-            (:func:`~bt_insert.motion.fit.zero_force_position` on each wall): the clearance.
+            (:func:`~bt_insert.motion.fit.zero_force_position` on each wall): a chord of
+            the plug's free set.
         wiggle_free: The first direction that met no wall within the travel (Wiggle), or
             None when every leg met one.
         entered: Whether the peg entered an opening (GuardedDescend, SpiralSearch).
@@ -107,8 +110,9 @@ class MotionMetrics:
     cycles: int = 0
     depth_mm: float | None = None
     seating_force_n: float | None = None
-    wiggle_play_mm: tuple[float | None, float | None] = (None, None)
-    wiggle_fit_play_mm: tuple[float | None, float | None] = (None, None)
+    wiggle_axes_deg: tuple[float, ...] = ()
+    wiggle_play_mm: tuple[float | None, ...] = ()
+    wiggle_fit_play_mm: tuple[float | None, ...] = ()
     wiggle_free: str | None = None
     entered: bool = False
     rim_height_mm: float | None = None
@@ -962,14 +966,16 @@ class SeatPush(Primitive):
         _track_xy(self.generator, target, velocity, lookahead)
 
 
-_WIGGLE_AXES = ("x", "y")
-
-
 class Wiggle(Primitive):
     """A small, force-guarded lateral probe of a peg in a hole.
 
-    First the axial press relaxes to ``wiggle.press_force_n`` (at most ``wiggle.settle_s``).
-    Then along the tool's x axis, then its y axis, the tool moves one way at
+    First the axial press relaxes to ``wiggle.press_force_n`` and the wrist goes slack
+    laterally: the setpoint follows the lateral force, at ``wiggle.speed_mm_s`` and slower
+    in proportion below the onset force, until it is under a quarter of that (at most
+    ``wiggle.settle_s`` for both), so that no leg starts past a wall's force ramp.
+    Then along each of ``wiggle.directions`` axes in turn
+    (:func:`~bt_insert.motion.fit.probe_axes_deg`: the tool's x and y axes first, which
+    centre the peg, then the diagonals), the tool moves one way at
     ``insertion.wiggle.speed_mm_s`` until the lateral force against the motion reaches
     ``wiggle.force_n`` (a wall: strong enough to climb a lead-in under the press, which a
     vertical wall resists) and then the other way until it meets the opposite wall,
@@ -977,11 +983,13 @@ class Wiggle(Primitive):
     (``wiggle.damping_n_s_per_mm``, ``wiggle.max_speed_mm_s``). A peg in its
     hole meets the walls within the clearance; a peg resting on the plate, or partly in a
     larger opening, slides on. Succeeds once the probe is done: every leg met a wall
-    (``metrics.wiggle_play_mm`` holds the distance between the walls along each axis, and
-    ``metrics.wiggle_fit_play_mm`` the same with the compliance taken out from where the
-    force passed ``wiggle.onset_fraction`` of the wall force), or a leg went
-    ``wiggle.travel_mm`` without meeting one (``metrics.wiggle_free`` names it, and the
-    probe stops there). Only the measured pose and force are used.
+    (``metrics.wiggle_axes_deg`` lists the axes, ``metrics.wiggle_play_mm`` the distance
+    between the walls along each, and ``metrics.wiggle_fit_play_mm`` the same with the
+    compliance taken out from where the force passed ``wiggle.onset_fraction`` of the wall
+    force), or a leg went ``wiggle.travel_mm`` without meeting one
+    (``metrics.wiggle_free`` names it, and the probe stops there; the way to an axis's
+    second wall is counted from where the peg touched its first). Only the measured pose
+    and force are used.
 
     Args:
         config: Full configuration.
@@ -1018,11 +1026,16 @@ class Wiggle(Primitive):
     def _on_begin(self, start: MotionState, now: float) -> None:
         self._hold = self.generator.position
         R = np.asarray(start.pose, dtype=float)[:3, :3]
-        for column in (0, 1):
-            axis = R[:2, column].copy()
+        angles = probe_axes_deg(self.config.insertion.wiggle.directions)
+        for angle in angles:
+            c, s = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+            axis = c * R[:2, 0] + s * R[:2, 1]
             norm = float(np.linalg.norm(axis))
-            # A tool that is not pointing down still gets two horizontal directions.
-            self._axes.append(axis / norm if norm > 1e-6 else np.eye(2)[column])
+            # A tool that is not pointing down still gets horizontal directions.
+            self._axes.append(axis / norm if norm > 1e-6 else np.array([c, s]))
+        self.metrics.wiggle_axes_deg = angles
+        self.metrics.wiggle_play_mm = (None,) * len(angles)
+        self.metrics.wiggle_fit_play_mm = (None,) * len(angles)
         self._leg_start = self._hold[:2].copy()
         self.generator.set_scales(np.array([0.5, 0.5, math.sqrt(0.5)]), _EQUAL_SHARES)
 
@@ -1038,15 +1051,30 @@ class Wiggle(Primitive):
         velocity = np.zeros(6)
         velocity[_Z] = -self._law.speed(force)
         position = self.generator.position
+        world_force = np.asarray(measured_pose, dtype=float)[:3, :3] @ wrench.force
         if not self._probing:
+            # The seat push may leave the setpoint off the plug the walls hold, the wrist
+            # deflected: a leg towards that wall would start past its force ramp. The
+            # setpoint follows the lateral force until it is slack: at the probe's speed,
+            # slowing in proportion below the onset force.
+            lateral = world_force[:2]
+            onset_n = wiggle.onset_fraction * wiggle.force_n
+            pull = float(np.linalg.norm(lateral))
+            slack = pull <= 0.25 * onset_n
             relaxed = abs(force - wiggle.press_force_n) <= 0.25 * wiggle.press_force_n
-            if relaxed or now - self._start_time >= wiggle.settle_s:
+            if (relaxed and slack) or now - self._start_time >= wiggle.settle_s:
                 self._probing = True
                 self._leg_start = position[:2].copy()
             else:
-                target = self._hold.copy()
+                if not slack:
+                    velocity[:2] = wiggle.speed_mm_s * lateral / max(pull, onset_n)
+                target = position.copy()
+                target[3:] = self._hold[3:]
                 self.generator.update(
-                    target, velocity, velocity_axes=(_Z,), synchronization=ruckig.Synchronization.No
+                    target,
+                    velocity,
+                    velocity_axes=(0, 1, _Z),
+                    synchronization=ruckig.Synchronization.No,
                 )
                 return
         if self._leg % 3 == 2:
@@ -1064,7 +1092,6 @@ class Wiggle(Primitive):
                 self._next_leg(position)
             return
         direction = self._direction()
-        world_force = np.asarray(measured_pose, dtype=float)[:3, :3] @ wrench.force
         against = -float(world_force[:2] @ direction)
         travelled = float(np.linalg.norm(position[:2] - self._leg_start))
         measured = np.asarray(measured_pose, dtype=float)[:2, 3].copy()
@@ -1080,15 +1107,16 @@ class Wiggle(Primitive):
                 axis = self._leg // 3
                 play = list(self.metrics.wiggle_play_mm)
                 play[axis] = float(np.linalg.norm(self._walls[-1] - self._walls[-2]))
-                self.metrics.wiggle_play_mm = (play[0], play[1])
+                self.metrics.wiggle_play_mm = tuple(play)
                 fit = list(self.metrics.wiggle_fit_play_mm)
                 fit[axis] = float(np.linalg.norm(self._contacts[-1] - self._contacts[-2]))
-                self.metrics.wiggle_fit_play_mm = (fit[0], fit[1])
+                self.metrics.wiggle_fit_play_mm = tuple(fit)
             self._next_leg(position)
             return
         if travelled >= wiggle.travel_mm:
             sign = "+" if self._leg % 3 == 0 else "-"
-            self.metrics.wiggle_free = f"{sign}{_WIGGLE_AXES[self._leg // 3]}"
+            angle = self.metrics.wiggle_axes_deg[self._leg // 3]
+            self.metrics.wiggle_free = f"{sign}{axis_name(angle)}"
             self._succeed(
                 f"no wall within {wiggle.travel_mm:.2f} mm along tool {self.metrics.wiggle_free}"
             )
@@ -1102,13 +1130,22 @@ class Wiggle(Primitive):
 
     def _next_leg(self, position: FloatArray) -> None:
         self._leg += 1
-        if self._leg % 3 != 1:
-            # The way back to the opposite wall is measured from the middle, like the first.
+        if self._leg % 3 == 1:
+            # The way to the opposite wall is measured from where the plug touched the first:
+            # the middle it started from may lie anywhere in the free set.
+            self._leg_start = self._contacts[-1].copy()
+        else:
             self._leg_start = position[:2].copy()
         self._onset = None
-        if self._leg == 3 * len(_WIGGLE_AXES):
-            px, py = self.metrics.wiggle_play_mm
-            self._succeed(f"walls met: play {px:.2f} mm along tool x, {py:.2f} mm along y")
+        if self._leg == 3 * len(self._axes):
+            shown = ", ".join(
+                f"{axis_name(a)} {p:.2f}"
+                for a, p in zip(
+                    self.metrics.wiggle_axes_deg, self.metrics.wiggle_play_mm, strict=True
+                )
+                if p is not None
+            )
+            self._succeed(f"walls met: play along tool {shown} mm")
 
 
 _MEASURE_S = 0.05

@@ -32,7 +32,7 @@ from bt_insert.records import AttemptRecord, EpisodeBelief
 from bt_insert.sim.contact import ContactModel, ContactState
 from bt_insert.sim.errors import CellErrors, Grasp, draw_cell_errors
 from bt_insert.sim.faults import FaultInjector, FaultyDeviceBus, SafetyMonitor
-from bt_insert.sim.peg import PegSpec
+from bt_insert.sim.peg import PegSpec, free_set_in
 from bt_insert.sim.robot import SimRobot
 from bt_insert.sim.scene import PlacedHole, Scene
 from bt_insert.sim.scene_file import load_scene
@@ -359,21 +359,26 @@ def _rounded(value: float) -> float:
     return round(value, 4)
 
 
-def max_play_mm(scene: Scene, peg: PegSpec) -> float | None:
-    """The held peg's largest lateral play in any of its mates, as its datasheet would give.
+def free_set_mm(scene: Scene, peg: PegSpec) -> FloatArray | None:
+    """The held peg's free set in its mates, as its drawings would give it.
 
-    A hole's clearance is its gap to its mating peg on each side, so the play across is
-    twice it; a plug's own outline is at least that tight (the scene loader checks it fits).
+    The positions of the plug's centre where it still seats in a mate
+    (:func:`~bt_insert.sim.peg.free_set_in`, from the nominal outlines and features, not
+    the contact model's rasters); with several mates, their points together, whose
+    convex hull the verdict takes (a peg's frame is its mates' hole frame).
 
     Args:
         scene: The scene.
         peg: The held peg.
 
     Returns:
-        The play in mm, or None for a decoy that mates nothing.
+        ``(N, 2)`` points on the free set's edge in the peg frame, mm, or None for a
+        decoy that mates nothing.
     """
     mates = scene.mating_holes(peg)
-    return max(2.0 * h.spec.clearance_mm for h in mates) if mates else None
+    if not mates:
+        return None
+    return np.vstack([free_set_in(peg, h.spec) for h in mates])
 
 
 def start_pose(scene: Scene) -> FloatArray:
@@ -567,7 +572,7 @@ def build_sim_cell(config: Config, *, connect_ft: FTConnector, scene: Scene | No
         T_tool_camera=T_tool_camera,
         peg_camera=peg_camera,
         peg_seated_depth_mm=peg.seated_depth_mm,
-        peg_max_play_mm=max_play_mm(scene, peg),
+        peg_free_set_mm=free_set_mm(scene, peg),
         advance=advance,
         ground_truth=truth,
         closers=closers,

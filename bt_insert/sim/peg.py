@@ -28,6 +28,7 @@ centre point is the centre of the tip face.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -288,6 +289,56 @@ def seated_depth_in(
     """
     points, profile = peg.contact_samples()
     return float((hole.depth_at(points + np.asarray(shift_mm)) + profile).min())
+
+
+FREE_SET_RAYS = 72
+"""Directions in which :func:`free_set_in` finds the edge of the free set (every 5 degrees)."""
+FREE_SET_REACH_MM = 2.0
+"""Farthest :func:`free_set_in` looks: a plug in its mate has tenths of a millimetre of play."""
+_FREE_SET_HALVINGS = 16
+"""Bisection steps per direction: the edge to 2 mm / 2^16, 0.03 um."""
+
+
+@functools.lru_cache(maxsize=64)
+def free_set_in(peg: PegSpec, hole: HoleSpec) -> FloatArray:
+    """The free set of a peg in a hole: where its frame may be and the peg still seat.
+
+    The peg frame on the hole frame is the mating pose; a shift is free when the peg's
+    contact samples still reach the depth they reach there (:func:`seated_depth_in`): no
+    face lands on the plate, a feature or a shallower floor. The edge is found by bisection
+    along :data:`FREE_SET_RAYS` directions from the mating pose, out to
+    :data:`FREE_SET_REACH_MM`.
+
+    Args:
+        peg: The peg.
+        hole: A hole it mates.
+
+    Returns:
+        ``(FREE_SET_RAYS, 2)`` points on the free set's edge, hole frame, mm,
+        counter-clockwise (read-only: computed once per peg and hole).
+    """
+    points, profile = peg.contact_samples()
+    seated = seated_depth_in(peg, hole)
+    angles = np.linspace(0.0, 2.0 * math.pi, FREE_SET_RAYS, endpoint=False)
+    rays = np.column_stack([np.cos(angles), np.sin(angles)])
+
+    def free(reach: FloatArray) -> NDArray[np.bool_]:
+        shifted = points[None, :, :] + (reach[:, None] * rays)[:, None, :]
+        depth = hole.depth_at(shifted.reshape(-1, 2)).reshape(len(rays), -1) + profile
+        return np.asarray(depth.min(axis=1) >= seated - 1e-6)
+
+    low = np.zeros(len(rays))
+    high = np.full(len(rays), FREE_SET_REACH_MM)
+    beyond = free(high)
+    for _ in range(_FREE_SET_HALVINGS):
+        mid = 0.5 * (low + high)
+        inside = free(mid)
+        low = np.where(inside, mid, low)
+        high = np.where(inside, high, mid)
+    edge = np.where(beyond, FREE_SET_REACH_MM, low)
+    found = edge[:, None] * rays
+    found.flags.writeable = False
+    return found
 
 
 class PegHeightField:
