@@ -22,7 +22,7 @@ from bt_insert.config import Config, load_config
 from bt_insert.errors import ConfigError, InputError
 from bt_insert.eval.dataset import write_category
 from bt_insert.inputs import MAX_CONFIG_BYTES, MAX_SCENE_BYTES
-from bt_insert.sim.scene_file import MAX_POLYGON_VERTICES, load_scene
+from bt_insert.sim.scene_file import MAX_POLYGON_VERTICES, clear_scene_cache, load_scene
 from bt_insert.views import View, ViewPair
 
 NOT_UTF8 = b"insertion:\n  n_id: 2\n# \xff\xfe caf\xe9\n"
@@ -401,6 +401,9 @@ def test_a_polygon_of_200k_vertices_is_refused_quickly(
     with pytest.raises(InputError, match=r"holes\.2\.outline\.polygon: List should have at most"):
         load_scene(tmp_path / "mid.yaml")
     assert checked == []
+    # Shapes are shared between placements of one entry: build these afresh, so the check
+    # that counts them runs.
+    clear_scene_cache()
     assert load_scene(write(tmp_path / "two.yaml", small)).holes
     assert checked and max(checked) <= MAX_POLYGON_VERTICES
 
