@@ -811,11 +811,12 @@ class WorkspaceConfig(Section):
 class TransitConfig(Section):
     """Trajectory limits of moves that stay clear of every surface the cell may hold.
 
-    A position-controlled move whose whole path lies at least ``insertion.plate_clearance_mm``
-    above the highest plate perception reported (the camera's views, the moves between
-    them) cannot meet the plate before it brakes to its target, so it runs at these
-    limits instead of ``motion``'s. Every move nearer the plate keeps ``motion``'s, and
-    the last millimetres are the force-guarded descents.
+    A position-controlled move whose start and target both lie above the highest plate
+    perception reported by ``insertion.plate_clearance_mm`` plus its braking distance at
+    these limits (the camera's views, the moves between them) never comes near a plate
+    within that clearance, so it runs at these limits instead of ``motion``'s; a plate
+    higher still meets a move at ``motion``'s speeds at most. Every move nearer the plate
+    keeps ``motion``'s, and the last millimetres are the force-guarded descents.
     """
 
     enabled: bool = Field(True, description="Use these limits for moves clear of the plate")
