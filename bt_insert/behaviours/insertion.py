@@ -770,9 +770,11 @@ class VerifyInserted(AttemptStep):
         super().__init__(name)
         self.board = blackboard.attach(self, read=("contact_height_mm",), write=("inserted",))
         self._expected = math.nan
+        self._contact = math.nan
 
     def make_primitive(self) -> Primitive:
-        """A Wiggle."""
+        """A Wiggle, once the depth it judges from is known (a missing one fails unmoved)."""
+        self._contact = float(self.board.contact_height_mm)
         self._expected = _required_insertion_depth(self.context)
         return Wiggle(self.context.config)
 
@@ -817,7 +819,7 @@ class VerifyInserted(AttemptStep):
             entry = math.hypot(pose[0, 3] - record.tool_xyz[0], pose[1, 3] - record.tool_xyz[1])
             self.context.attempts.report(entry_offset_mm=float(entry))
         drop = uncompressed_drop(
-            drop_below_contact(float(self.board.contact_height_mm), float(pose[2, 3])),
+            drop_below_contact(self._contact, float(pose[2, 3])),
             insertion.wiggle.press_force_n,
             insertion.contact_force_n,
             insertion.seat.axial_stiffness_n_per_mm,
