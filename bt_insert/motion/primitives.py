@@ -352,7 +352,8 @@ class MoveTo(Primitive):
         name: Name shown in handles.
         transit_floor_z_mm: World z above which no surface can be met (see
             :func:`transit_floor_z_mm`): a move whose start and target both lie above it
-            runs at ``motion.transit``'s limits. None keeps ``motion``'s.
+            by the transit's braking distance runs at ``motion.transit``'s limits. None
+            keeps ``motion``'s.
 
     Raises:
         InputError: If ``target`` is not a rigid 4x4 transform or the floor is not finite.
